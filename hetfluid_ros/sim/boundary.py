@@ -1,0 +1,78 @@
+"""Static boundary handling after Akinci et al. 2012: boundary volumes and fluid->wall forces."""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .hashing import SpatialHash
+from .kernels import poly6, spiky_grad, viscosity_laplacian
+
+# Pressure mirroring alone cannot hold an isolated (under-dense, so zero-pressure) particle: it
+# would sink through the wall layers. A short-range spring-dashpot keeps it out. It acts only
+# closer than WALL_CONTACT_RANGE * dx, i.e. never at rest spacing, so hydrostatics are unchanged.
+WALL_CONTACT_RANGE = 0.9  # > sqrt(2)/2: blocks the gaps between samples of one wall layer
+WALL_CONTACT_DAMPING = 0.5  # damping ratio of the contact spring
+
+
+def wall_contact_gains(sound_speed: float, h: float) -> tuple[float, float]:
+    """Stiffness [1/s^2] and damping [1/s] per unit mass, stable at the CFL substep (omega*dt ~ 0.3)."""
+    omega = 0.7 * sound_speed / h
+    return omega * omega, 2.0 * WALL_CONTACT_DAMPING * omega
+
+
+@wp.func
+def wall_contact_accel(r: wp.vec3, dist: float, v_rel: wp.vec3, contact_range: float,
+                       stiffness: float, damping: float):
+    """Acceleration of a fluid particle at offset r (from the wall sample) with relative velocity v_rel."""
+    if dist >= contact_range or dist <= 0.0:
+        return wp.vec3(0.0)
+    n = r / dist
+    vn = wp.dot(v_rel, n)
+    return (stiffness * (contact_range - dist) - damping * vn) * n
+
+
+@wp.kernel
+def compute_akinci_psi(grid: wp.uint64, xb: wp.array(dtype=wp.vec3), rho0: float, h: float,
+                       psi: wp.array(dtype=float)):
+    b = wp.tid()
+    x = xb[b]
+    delta = float(0.0)
+    q = wp.hash_grid_query(grid, x, h)
+    k = int(0)
+    while wp.hash_grid_query_next(q, k):
+        delta += poly6(wp.length_sq(x - xb[k]), h)
+    psi[b] = rho0 / delta  # delta > 0: the sample itself is always a neighbour
+
+
+def akinci_psi(table: SpatialHash, positions: wp.array, rest_density: float, h: float) -> wp.array:
+    """psi_b = rho0 / sum_k W(x_b - x_k) over boundary neighbours (Akinci 2012, eq. 4-5)."""
+    psi = wp.zeros(positions.shape[0], dtype=float, device=positions.device)
+    if positions.shape[0]:
+        wp.launch(compute_akinci_psi, positions.shape[0], [table.id, positions, rest_density, h, psi],
+                  device=positions.device)
+    return psi
+
+
+@wp.kernel
+def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                            rho: wp.array(dtype=float), p: wp.array(dtype=float),
+                            xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                            friction: wp.array(dtype=float), mass: float, mu: float, h: float,
+                            contact_range: float, contact_k: float, contact_c: float,
+                            force: wp.array(dtype=wp.vec3)):
+    """Force each boundary sample receives from the fluid: exactly minus what the fluid gets from it."""
+    b = wp.tid()
+    xb_ = xb[b]
+    f = wp.vec3(0.0)
+    q = wp.hash_grid_query(fluid_grid, xb_, h)
+    i = int(0)
+    while wp.hash_grid_query_next(q, i):
+        r = x[i] - xb_
+        dist = wp.length(r)
+        if dist < h and dist > 0.0:
+            ri = rho[i]
+            # fluid i feels -m psi p_i/rho_i^2 gradW and mu*friction*psi*(0 - v_i)/rho_i^2 lapW
+            f += (mass * psi[b] * p[i] / (ri * ri)) * spiky_grad(r, dist, h)
+            f += (mass * mu * friction[b] * psi[b] / (ri * ri) * viscosity_laplacian(dist, h)) * v[i]
+            f -= mass * wall_contact_accel(r, dist, v[i], contact_range, contact_k, contact_c)
+    force[b] = f

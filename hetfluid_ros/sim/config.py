@@ -1,0 +1,114 @@
+"""Solver parameters: one table that drives scene files, the CLI, and ROS parameter descriptors.
+
+Each field of :class:`SolverConfig` carries its unit, range and description in its metadata
+(the SPlisHSPlasH ``initParameters`` habit): :func:`parameter_table` exposes them, and
+:meth:`SolverConfig.from_mapping` validates user input against them, naming the bad field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+
+class ConfigError(ValueError):
+    """A user-supplied parameter is unknown, of the wrong type, or out of range."""
+
+
+def _param(default, description, unit="", low=None, high=None, choices=None):
+    meta = {"description": description, "unit": unit, "min": low, "max": high, "choices": choices}
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda: tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass
+class SolverConfig:
+    """Fluid solver settings (SI units). Müller et al. 2003 SPH with a Tait or Müller EOS."""
+
+    spacing: float = _param(0.02, "initial fluid particle spacing dx", "m", 1e-4, 10.0)
+    support_ratio: float = _param(2.0, "kernel support radius h divided by the spacing", "", 1.5, 4.0)
+    rest_density: float = _param(1000.0, "fluid rest density rho0", "kg/m^3", 1.0, 1e5)
+    eos: str = _param("tait", "equation of state: 'tait' (weakly compressible) or 'mueller' p = k(rho-rho0)",
+                      choices=("tait", "mueller"))
+    sound_speed: float = _param(0.0, "Tait sound speed c0; the solver uses max(this, sound_speed_factor*sqrt(g*H))",
+                                "m/s", 0.0, 1e4)
+    sound_speed_factor: float = _param(10.0, "c0 >= factor*sqrt(g*H), H = fluid height (>= 10 keeps density error ~1%)",
+                                       "", 10.0, 1e3)
+    tait_gamma: float = _param(7.0, "Tait exponent gamma", "", 1.0, 10.0)
+    mueller_stiffness: float = _param(3.0, "k of the Mueller EOS p = k(rho-rho0) (a squared sound speed)",
+                                      "m^2/s^2", 1e-3, 1e8)
+    viscosity: float = _param(0.1, "dynamic viscosity mu of Mueller's kernel-Laplacian term", "Pa s", 0.0, 1e4)
+    surface_tension: float = _param(0.0, "surface tension sigma (colour-field model); 0 disables it", "N/m", 0.0, 1e3)
+    surface_threshold: float = _param(7.065, "apply surface tension where |grad c| exceeds this", "1/m", 0.0, 1e6)
+    integrator: str = _param("symplectic_euler", "time integrator",
+                             choices=("symplectic_euler", "explicit_euler"))
+    cfl: float = _param(0.4, "CFL number: dt <= cfl*h/(c + v_max)", "", 0.01, 1.0)
+    max_dt: float = _param(2e-3, "largest substep", "s", 1e-7, 1.0)
+    frame_dt: float = _param(1.0 / 60.0, "output frame period (substeps per frame follow from dt)", "s", 1e-5, 1.0)
+    max_speed: float = _param(0.0, "runaway speed that triggers a dt cut and retry; 0 = the sound speed c0",
+                              "m/s", 0.0, 1e5)
+    gravity: tuple = _param((0.0, 0.0, -9.81), "gravity vector", "m/s^2")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any] | None, where: str = "parameters") -> "SolverConfig":
+        """Build a config from user input, rejecting unknown names and bad values with a clear message."""
+        cfg = cls()
+        for name, value in (values or {}).items():
+            cfg.set(name, value, where)
+        return cfg
+
+    def set(self, name: str, value: Any, where: str = "parameters") -> None:
+        """Validate and assign one parameter (raises :class:`ConfigError` naming ``where.name``)."""
+        fields = {f.name: f for f in dataclasses.fields(self)}
+        if name not in fields:
+            raise ConfigError(f"{where}.{name}: unknown parameter (known: {', '.join(sorted(fields))})")
+        setattr(self, name, _coerce(fields[name], value, f"{where}.{name}"))
+
+    def replace(self, **changes) -> "SolverConfig":
+        out = dataclasses.replace(self)
+        for k, v in changes.items():
+            out.set(k, v)
+        return out
+
+    @property
+    def kernel_radius(self) -> float:
+        """SPH support radius h [m]."""
+        return self.spacing * self.support_ratio
+
+
+def _coerce(f: dataclasses.Field, value: Any, label: str):
+    meta = f.metadata
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    if isinstance(default, tuple):
+        try:
+            vec = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{label}: expected a list of {len(default)} numbers, got {value!r}") from None
+        if len(vec) != len(default) or not all(math.isfinite(v) for v in vec):
+            raise ConfigError(f"{label}: expected {len(default)} finite numbers, got {value!r}")
+        return vec
+    if isinstance(default, str):
+        if not isinstance(value, str) or value not in meta["choices"]:
+            raise ConfigError(f"{label}: must be one of {', '.join(meta['choices'])}, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{label}: expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"{label}: must be finite, got {value!r}")
+    low, high = meta["min"], meta["max"]
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ConfigError(f"{label}: {value:g} is outside [{low:g}, {high:g}] {meta['unit']}".rstrip())
+    return value
+
+
+def parameter_table() -> list[dict]:
+    """Every solver parameter with its default, unit, range, choices and description."""
+    rows = []
+    for f in dataclasses.fields(SolverConfig):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        rows.append({"name": f.name, "default": default, **f.metadata})
+    return rows

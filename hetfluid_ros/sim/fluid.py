@@ -1,0 +1,180 @@
+"""Weakly compressible SPH after Müller et al. 2003, with Akinci 2012 static boundaries.
+
+Stages per substep: hash the fluid, density + EOS, forces (pressure: spiky gradient, viscosity:
+kernel Laplacian, optional colour-field surface tension, gravity), integrate. All kernels gather
+over neighbours (no float atomics), so a run repeats bit-for-bit on one device.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .boundary import WALL_CONTACT_RANGE, wall_contact_accel, wall_contact_gains
+from .hashing import SpatialHash
+from .kernels import poly6, poly6_grad, poly6_laplacian, spiky_grad, viscosity_laplacian
+from .model import EOS_TAIT, Model
+from .state import State
+
+INTEGRATOR_SYMPLECTIC = 0
+INTEGRATOR_EXPLICIT = 1
+
+
+@wp.func
+def equation_of_state(rho: float, rho0: float, eos: int, stiffness: float, gamma: float):
+    """Pressure [Pa], clamped at zero to avoid tensile clumping at the free surface."""
+    p = float(0.0)
+    if eos == EOS_TAIT:
+        p = stiffness * (wp.pow(rho / rho0, gamma) - 1.0)
+    else:
+        p = stiffness * (rho - rho0)
+    return wp.max(p, 0.0)
+
+
+@wp.kernel
+def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3),
+                    static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                    has_static: int, mass: float, h: float, rho0: float, eos: int, stiffness: float,
+                    gamma: float, rho_out: wp.array(dtype=float), p_out: wp.array(dtype=float)):
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(fluid_grid, tid)
+    xi = x[i]
+    rho = float(0.0)
+    q = wp.hash_grid_query(fluid_grid, xi, h)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        rho += mass * poly6(wp.length_sq(xi - x[j]), h)
+    if has_static:
+        qb = wp.hash_grid_query(static_grid, xi, h)
+        b = int(0)
+        while wp.hash_grid_query_next(qb, b):
+            rho += psi[b] * poly6(wp.length_sq(xi - xb[b]), h)
+    rho_out[i] = rho
+    p_out[i] = equation_of_state(rho, rho0, eos, stiffness, gamma)
+
+
+@wp.kernel
+def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                   rho: wp.array(dtype=float), p: wp.array(dtype=float),
+                   static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                   friction: wp.array(dtype=float), has_static: int,
+                   mass: float, h: float, mu: float, sigma: float, surface_threshold: float,
+                   contact_range: float, contact_k: float, contact_c: float,
+                   gravity: wp.vec3, a_out: wp.array(dtype=wp.vec3)):
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(fluid_grid, tid)
+    xi = x[i]
+    vi = v[i]
+    rhoi = rho[i]
+    p_i = p[i]
+    f_pressure = wp.vec3(0.0)
+    f_visc = wp.vec3(0.0)
+    a_contact = wp.vec3(0.0)
+    normal = wp.vec3(0.0)  # colour-field gradient
+    curvature_sum = float(0.0)  # colour-field Laplacian
+    q = wp.hash_grid_query(fluid_grid, xi, h)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        if j != i:
+            r = xi - x[j]
+            r2 = wp.length_sq(r)
+            if r2 < h * h:
+                dist = wp.sqrt(r2)
+                rhoj = rho[j]
+                # symmetric pressure term (momentum conserving; Müller's (p_i+p_j)/2 form yields
+                # only half of grad p on a full neighbourhood, doubling hydrostatic compression)
+                f_pressure -= (mass * rhoi * (p_i / (rhoi * rhoi) + p[j] / (rhoj * rhoj))) * spiky_grad(r, dist, h)
+                f_visc += (mass * viscosity_laplacian(dist, h) / rhoj) * (v[j] - vi)
+                if sigma > 0.0:
+                    normal += (mass / rhoj) * poly6_grad(r, r2, h)
+                    curvature_sum += (mass / rhoj) * poly6_laplacian(r2, h)
+    if has_static:
+        qb = wp.hash_grid_query(static_grid, xi, h)
+        b = int(0)
+        while wp.hash_grid_query_next(qb, b):
+            r = xi - xb[b]
+            dist = wp.length(r)
+            if dist < h:
+                # Akinci 2012 eq. 10: -psi_b p_i/rho_i^2 gradW per unit mass. (The "full mirror"
+                # 2 p_i/rho_i^2 of a frozen-fluid wall grows unstable next to walls; measured.)
+                f_pressure -= (psi[b] * p_i / rhoi) * spiky_grad(r, dist, h)
+                f_visc -= (friction[b] * psi[b] * viscosity_laplacian(dist, h) / rhoi) * vi
+                a_contact += wall_contact_accel(r, dist, vi, contact_range, contact_k, contact_c)
+    f = f_pressure + mu * f_visc
+    if sigma > 0.0:
+        n_len = wp.length(normal)
+        if n_len > surface_threshold:
+            f -= (sigma * curvature_sum / n_len) * normal
+    a_out[i] = f / rhoi + a_contact + gravity
+
+
+@wp.kernel
+def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3),
+                        dt: float, integrator: int, speed_limit: float,
+                        max_speed: wp.array(dtype=float), max_accel: wp.array(dtype=float),
+                        bad_count: wp.array(dtype=int)):
+    i = wp.tid()
+    ai = a[i]
+    v_old = v[i]
+    v_new = v_old + ai * dt
+    if integrator == INTEGRATOR_SYMPLECTIC:
+        x[i] = x[i] + v_new * dt
+    else:
+        x[i] = x[i] + v_old * dt
+    v[i] = v_new
+    speed = wp.length(v_new)
+    accel = wp.length(ai)
+    # max is order-independent, so these atomics keep runs reproducible
+    wp.atomic_max(max_speed, 0, speed)
+    wp.atomic_max(max_accel, 0, accel)
+    if not (wp.isfinite(speed) and wp.isfinite(x[i][0] + x[i][1] + x[i][2])) or speed > speed_limit:
+        wp.atomic_add(bad_count, 0, 1)
+
+
+class FluidSolver:
+    """Weakly compressible SPH substep on one model (Tait or Müller EOS)."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        self.fluid_hash = SpatialHash(model.h, model.device)
+        cfg = model.config
+        self.integrator = INTEGRATOR_SYMPLECTIC if cfg.integrator == "symplectic_euler" else INTEGRATOR_EXPLICIT
+        self.stiffness = model.tait_stiffness if model.eos == EOS_TAIT else cfg.mueller_stiffness
+        self.contact_range = WALL_CONTACT_RANGE * cfg.spacing
+        self.contact_k, self.contact_c = wall_contact_gains(model.sound_speed, model.h)
+        with wp.ScopedDevice(model.device):
+            self.max_speed = wp.zeros(1, dtype=float)
+            self.max_accel = wp.zeros(1, dtype=float)
+            self.bad_count = wp.zeros(1, dtype=int)
+
+    def reset_monitors(self) -> None:
+        self.max_speed.zero_()
+        self.max_accel.zero_()
+        self.bad_count.zero_()
+
+    def evaluate(self, state: State) -> None:
+        """Hash, density, pressure and accelerations for the current positions."""
+        m, n = self.model, state.count
+        if n == 0:
+            return
+        cfg = m.config
+        self.fluid_hash.build(state.x)
+        static_id = m.static_hash.id if m.boundary_count else self.fluid_hash.id
+        has_static = 1 if m.boundary_count else 0
+        wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, m.boundary_positions,
+                                       m.boundary_psi, has_static, m.particle_mass, m.h, m.rest_density,
+                                       m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p],
+                  device=m.device)
+        wp.launch(compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho, state.p, static_id,
+                                      m.boundary_positions, m.boundary_psi, m.boundary_friction, has_static,
+                                      m.particle_mass, m.h, cfg.viscosity, cfg.surface_tension,
+                                      cfg.surface_threshold, self.contact_range, self.contact_k, self.contact_c,
+                                      m.gravity, state.a], device=m.device)
+
+    def substep(self, state: State, dt: float) -> None:
+        n = state.count
+        if n == 0:
+            return
+        self.evaluate(state)
+        wp.launch(integrate_particles, n, [state.x, state.v, state.a, dt, self.integrator, self.model.max_speed,
+                                           self.max_speed, self.max_accel, self.bad_count],
+                  device=self.model.device)

@@ -1,0 +1,180 @@
+"""Static description of a simulation: parameters, fluid layout, static boundary samples.
+
+:class:`ModelBuilder` collects the scene on the host; :meth:`ModelBuilder.finalize` makes an
+immutable :class:`Model` on a device (the Newton builder/model split). Time-varying data lives
+in :class:`~hetfluid_ros.sim.state.State`, made by :meth:`Model.state`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from . import sampling
+from .boundary import akinci_psi
+from .config import SolverConfig
+from .hashing import SpatialHash
+from .kernels import lattice_poly6_sum
+from .state import State
+
+EOS_TAIT = 0
+EOS_MUELLER = 1
+STANDARD_GRAVITY = 9.81  # [m/s^2]
+
+
+@dataclass
+class StaticObject:
+    """One static geometry item, kept for diagnostics (e.g. the floor force) and visualisation."""
+
+    name: str
+    kind: str
+    params: dict
+    first: int = 0  # index range of its samples in the boundary arrays
+    count: int = 0
+
+
+@dataclass
+class ModelBuilder:
+    """Host-side scene assembly. All positions in metres, world frame, z up."""
+
+    config: SolverConfig = field(default_factory=SolverConfig)
+    fluid_positions: list = field(default_factory=list)
+    fluid_velocities: list = field(default_factory=list)
+    _static_points: list = field(default_factory=list)
+    _static_friction: list = field(default_factory=list)
+    _static_lattice: list = field(default_factory=list)  # True: lattice wall (psi = m); False: Akinci
+    statics: list = field(default_factory=list)
+
+    # -- fluid --------------------------------------------------------------------------------
+    def add_fluid_box(self, lo, hi, velocity=(0.0, 0.0, 0.0)) -> int:
+        lo, hi = _vec3(lo, "lo"), _vec3(hi, "hi")
+        if np.any(hi <= lo):
+            raise ValueError(f"fluid box: hi {hi.tolist()} must exceed lo {lo.tolist()} on every axis")
+        pts = sampling.fluid_box(lo, hi, self.config.spacing)
+        self.fluid_positions.append(pts)
+        self.fluid_velocities.append(np.broadcast_to(_vec3(velocity, "velocity"), pts.shape).copy())
+        return len(pts)
+
+    # -- static geometry ----------------------------------------------------------------------
+    def _add_static(self, name, kind, params, points, friction, lattice):
+        if len(points) == 0:
+            raise ValueError(f"static '{name}': sampling produced no boundary particles (too small?)")
+        first = sum(len(p) for p in self._static_points)
+        self._static_points.append(np.asarray(points, np.float64))
+        self._static_friction.append(np.full(len(points), float(friction)))
+        self._static_lattice.append(np.full(len(points), lattice))
+        self.statics.append(StaticObject(name, kind, params, first, len(points)))
+
+    def add_tank(self, lo, hi, name="tank", open_top=True, thickness=None, friction=1.0):
+        """A container whose inner (fluid) volume is [lo, hi]; walls ``thickness`` (default h) thick."""
+        lo, hi = _vec3(lo, "lo"), _vec3(hi, "hi")
+        if np.any(hi <= lo):
+            raise ValueError(f"tank '{name}': hi must exceed lo on every axis")
+        t = self._thickness(thickness)
+        pts = sampling.tank_walls(lo, hi, self.config.spacing, t, open_top)
+        self._add_static(name, "tank", {"lo": lo, "hi": hi, "open_top": open_top, "thickness": t},
+                         pts, friction, True)
+
+    def add_box(self, lo, hi, name="box", friction=1.0):
+        """A solid box obstacle occupying [lo, hi]."""
+        lo, hi = _vec3(lo, "lo"), _vec3(hi, "hi")
+        if np.any(hi <= lo):
+            raise ValueError(f"box '{name}': hi must exceed lo on every axis")
+        t = self._thickness(None)
+        pts = sampling.solid_box_shell(lo, hi, self.config.spacing, t)
+        self._add_static(name, "box", {"lo": lo, "hi": hi}, pts, friction, True)
+
+    def add_plane(self, point, normal, size, name="plane", friction=1.0):
+        """A finite plane patch of ``size`` (su, sv) [m], solid behind its ``normal``."""
+        point, normal = _vec3(point, "point"), _vec3(normal, "normal")
+        if np.linalg.norm(normal) == 0:
+            raise ValueError(f"plane '{name}': normal must be non-zero")
+        size = np.asarray(size, float)
+        if size.shape != (2,) or np.any(~np.isfinite(size)) or np.any(size <= 0):
+            raise ValueError(f"plane '{name}': size must be two positive numbers, got {size.tolist()}")
+        pts = sampling.plane_patch(point, normal, size, self.config.spacing, self._thickness(None))
+        self._add_static(name, "plane", {"point": point, "normal": normal / np.linalg.norm(normal),
+                                         "size": size}, pts, friction, True)
+
+    def add_mesh(self, vertices, faces, name="mesh", friction=1.0):
+        """A static triangle mesh (already in world coordinates), sampled as one surface layer."""
+        vertices = np.asarray(vertices, float)
+        if vertices.ndim != 2 or vertices.shape[1] != 3 or not np.all(np.isfinite(vertices)):
+            raise ValueError(f"mesh '{name}': vertices must be finite (n,3)")
+        pts = sampling.mesh_surface(vertices, np.asarray(faces, int), self.config.spacing)
+        self._add_static(name, "mesh", {"vertex_count": len(vertices)}, pts, friction, False)
+
+    def _thickness(self, thickness):
+        return self.config.kernel_radius if thickness is None else float(thickness)
+
+    # -- finalize -----------------------------------------------------------------------------
+    def finalize(self, device="cpu") -> "Model":
+        return Model(self, device)
+
+
+class Model:
+    """Immutable simulation description on one device (see :class:`ModelBuilder`)."""
+
+    def __init__(self, builder: ModelBuilder, device):
+        cfg = builder.config
+        self.config = cfg
+        self.device = wp.get_device(device)
+        self.h = cfg.kernel_radius
+        self.rest_density = cfg.rest_density
+        # mass such that a full lattice has exactly rho0 (Müller's poly6 lattice sum is not 1/dx^3)
+        self.particle_mass = cfg.rest_density / lattice_poly6_sum(cfg.spacing, self.h)
+        self.gravity = wp.vec3(*cfg.gravity)
+
+        fluid = np.concatenate(builder.fluid_positions) if builder.fluid_positions else np.zeros((0, 3))
+        vel = np.concatenate(builder.fluid_velocities) if builder.fluid_velocities else np.zeros((0, 3))
+        self.initial_fluid_positions = fluid
+        self.initial_fluid_velocities = vel
+        self.fluid_height = float(fluid[:, 2].max() - fluid[:, 2].min() + cfg.spacing) if len(fluid) else 0.0
+
+        # weak or zero gravity still needs a stiff EOS: scale by at least standard gravity
+        g = max(float(np.linalg.norm(cfg.gravity)), STANDARD_GRAVITY)
+        self.sound_speed = max(cfg.sound_speed, cfg.sound_speed_factor * math.sqrt(g * max(self.fluid_height, cfg.spacing)))
+        self.eos = EOS_TAIT if cfg.eos == "tait" else EOS_MUELLER
+        if self.eos == EOS_MUELLER:
+            self.sound_speed = math.sqrt(cfg.mueller_stiffness)
+        self.tait_stiffness = cfg.rest_density * self.sound_speed**2 / cfg.tait_gamma  # B [Pa]
+        self.max_speed = cfg.max_speed or self.sound_speed
+
+        self.statics = list(builder.statics)
+        pts = np.concatenate(builder._static_points) if builder._static_points else np.zeros((0, 3))
+        self.boundary_positions_host = pts
+        self.boundary_count = len(pts)
+        with wp.ScopedDevice(self.device):
+            self.boundary_positions = wp.array(pts.astype(np.float32), dtype=wp.vec3)
+            friction = np.concatenate(builder._static_friction) if len(pts) else np.zeros(0)
+            self.boundary_friction = wp.array(friction.astype(np.float32), dtype=float)
+            # the static table is built once, at scene load
+            self.static_hash = SpatialHash(self.h, self.device)
+            self.static_hash.build(self.boundary_positions)
+            lattice = np.concatenate(builder._static_lattice) if len(pts) else np.zeros(0, bool)
+            psi = akinci_psi(self.static_hash, self.boundary_positions, self.rest_density, self.h)
+            psi = np.where(lattice, self.particle_mass, psi.numpy())
+            self.boundary_psi = wp.array(psi.astype(np.float32), dtype=float)
+
+    @property
+    def fluid_count(self) -> int:
+        return len(self.initial_fluid_positions)
+
+    def state(self) -> State:
+        return State.from_numpy(self.initial_fluid_positions, self.initial_fluid_velocities, self.device)
+
+    def static_samples(self, name: str) -> slice:
+        for s in self.statics:
+            if s.name == name:
+                return slice(s.first, s.first + s.count)
+        raise KeyError(f"no static object named {name!r}")
+
+
+def _vec3(value, label) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{label}: expected 3 finite numbers, got {value!r}")
+    return arr

@@ -1,0 +1,13 @@
+# Koshizuka & Oka 1996 dam break as a thin 3D slab: column width a = 0.146 m, height 2a,
+# slab depth 0.0487 m between frictionless side walls, tank 4a long.
+name: dam_break
+description: dam break, column a x 2a (a = 0.146 m), 3D slab 0.0487 m deep
+duration: 0.35
+parameters:
+  spacing: 0.008111  # a/18, the peer's resolution (3888 particles)
+  eos: tait
+  viscosity: 0.5
+fluid:
+  - box: {lo: [0.0, 0.0, 0.0], hi: [0.146, 0.0487, 0.292]}
+static:
+  - tank: {name: tank, lo: [0.0, 0.0, 0.0], hi: [0.584, 0.0487, 0.438], open_top: true, friction: 1.0}

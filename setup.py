@@ -1,0 +1,39 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "hetfluid_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
+    package_data={PACKAGE: ["sim/scenes/*.yaml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/msg_docs", glob("msg_docs/*.md")),
+        ("share/" + PACKAGE + "/bags", glob("bags/*.mcap")),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "warp-lang==1.19.0",
+        "numpy==2.4.6",
+        "trimesh==5.2.4",
+        "mcap==1.6.0",
+        "PyYAML==6.0.4",
+        "ros-jazzy-rclpy[fastrtps]==7.1.6",
+        "ros-jazzy-common-interfaces==5.3.6",
+    ],
+    extras_require={"test": ["pytest==9.2.0"]},
+    zip_safe=True,
+    maintainer="hetfluid_ros developers",
+    description="GPU SPH fluid + rigid-body simulation node for ROS 2 Jazzy (NVIDIA Warp).",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "hetfluid-sim = hetfluid_ros.cli.sim:main",
+            "hetfluid-bench = hetfluid_ros.bench.cli:main",
+        ],
+    },
+)
