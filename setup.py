@@ -21,11 +21,13 @@ setup(
         "numpy==2.4.6",
         "trimesh==5.2.4",
         "mcap==1.6.0",
+        "zstandard==0.26.0",  # MCAP chunk compression (zstd)
         "PyYAML==6.0.4",
         "ros-jazzy-rclpy[fastrtps]==7.1.6",
         "ros-jazzy-common-interfaces==5.3.6",
     ],
-    extras_require={"test": ["pytest==9.2.0"]},
+    # rosbags: an independent ROS 2 bag/MCAP reader that checks our recordings decode
+    extras_require={"test": ["pytest==9.2.0", "rosbags==0.11.9"]},
     zip_safe=True,
     maintainer="hetfluid_ros developers",
     description="GPU SPH fluid + rigid-body simulation node for ROS 2 Jazzy (NVIDIA Warp).",
@@ -34,6 +36,9 @@ setup(
         "console_scripts": [
             "hetfluid-sim = hetfluid_ros.cli.sim:main",
             "hetfluid-bench = hetfluid_ros.bench.cli:main",
+            "hetfluid_node = hetfluid_ros.ros.node:main",
+            "hetfluid-replay = hetfluid_ros.cli.replay:main",
+            "hetfluid-render = hetfluid_ros.cli.render:main",
         ],
     },
 )

@@ -58,7 +58,7 @@ def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v
                             rho: wp.array(dtype=float), p: wp.array(dtype=float),
                             xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
                             friction: wp.array(dtype=float), mass: float, mu: float, h: float,
-                            contact_range: float, contact_k: float, contact_c: float,
+                            grad_correction: float, contact_range: float, contact_k: float, contact_c: float,
                             force: wp.array(dtype=wp.vec3)):
     """Force each boundary sample receives from the fluid: exactly minus what the fluid gets from it."""
     b = wp.tid()
@@ -72,7 +72,45 @@ def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v
         if dist < h and dist > 0.0:
             ri = rho[i]
             # fluid i feels -m psi p_i/rho_i^2 gradW and mu*friction*psi*(0 - v_i)/rho_i^2 lapW
-            f += (mass * psi[b] * p[i] / (ri * ri)) * spiky_grad(r, dist, h)
+            f += (grad_correction * mass * psi[b] * p[i] / (ri * ri)) * spiky_grad(r, dist, h)
             f += (mass * mu * friction[b] * psi[b] / (ri * ri) * viscosity_laplacian(dist, h)) * v[i]
             f -= mass * wall_contact_accel(r, dist, v[i], contact_range, contact_k, contact_c)
     force[b] = f
+
+
+class BoundarySet:
+    """The static boundary samples the fluid sees, with their hash table (built once).
+
+    positions: wp.array vec3 [m], shape (nb,); psi: boundary volumes as masses [kg], shape (nb,);
+    friction: viscosity multiplier per sample, shape (nb,); table: static :class:`SpatialHash`.
+    The model's own samples come first, so ``model.static_samples(name)`` slices stay valid.
+    """
+
+    def __init__(self, positions: wp.array, psi: wp.array, friction: wp.array, table: SpatialHash):
+        self.positions, self.psi, self.friction, self.table = positions, psi, friction, table
+
+    @property
+    def count(self) -> int:
+        return self.positions.shape[0]
+
+    @classmethod
+    def from_model(cls, model) -> "BoundarySet":
+        return cls(model.boundary_positions, model.boundary_psi, model.boundary_friction, model.static_hash)
+
+    @classmethod
+    def extended(cls, model, points, psi, friction) -> "BoundarySet":
+        """The model's samples plus extra lattice samples (numpy (k,3) [m], (k,), (k,)); rehashed."""
+        import numpy as np
+
+        if len(points) == 0:
+            return cls.from_model(model)
+        device = model.device
+        pos = np.concatenate([model.boundary_positions_host, np.asarray(points, np.float64)])
+        psi_all = np.concatenate([model.boundary_psi.numpy(), np.asarray(psi, np.float32)])
+        fr = np.concatenate([model.boundary_friction.numpy(), np.asarray(friction, np.float32)])
+        with wp.ScopedDevice(device):
+            positions = wp.array(pos.astype(np.float32), dtype=wp.vec3)
+            table = SpatialHash(model.h, device)
+            table.build(positions)
+            return cls(positions, wp.array(psi_all.astype(np.float32), dtype=float),
+                       wp.array(fr.astype(np.float32), dtype=float), table)

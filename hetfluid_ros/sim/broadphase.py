@@ -27,13 +27,16 @@ FLAG_FLUID = np.uint8(1)
 FLAG_BODY = np.uint8(2)
 FLAG_STATIC = np.uint8(4)
 
-# Measured with hetfluid_ros.bench.broadphase_bench on the 2-core development machine.
+# hetfluid_ros.bench.broadphase_bench, 10k bodies on the 2-core development machine: two
+# threads ranged from 15% faster (while other processes loaded the machine) to 50% slower
+# than one; the ~10 us numpy calls leave little work between GIL hand-offs.
 DEFAULT_THREADS = 1
-DEFAULT_MAX_OCCUPANCY_CELLS = 1 << 22  # dense block cap: 4 Mi cells -> 4 MiB of flags + 32 MiB of sums
+DEFAULT_MAX_OCCUPANCY_CELLS = 1 << 22  # dense block cap: 4 Mi cells -> 4 MiB of flags + 16 MiB of sums
 
 _BITS_PER_AXIS = 21  # three cell coordinates packed into one int64 key
 _MAX_CELLS_PER_AXIS = (1 << _BITS_PER_AXIS) - 2  # one spare cell on each side for neighbour offsets
 _CELL_INFLATION = 1.0 + 1e-6  # keeps "overlap => neighbouring cells" true under rounding
+_MIN_BODIES_PER_THREAD = 2048  # smaller chunks cost more in thread hand-offs than they save
 _MAX_LARGE_BODIES = 64  # bodies wider than the grid cell, paired by sort-and-sweep instead
 _MAX_SCALED_COORDINATE = 2.0**52  # |x / cell_size| beyond this loses integer precision
 
@@ -115,14 +118,17 @@ class FluidOccupancy:
         self.cell_size = _positive(cell_size, "cell_size")
         self.padding = _non_negative(padding, "padding")
         cells = cells.astype(np.int64, copy=False)
-        lowest, highest = (_column_min(cells), _column_max(cells)) if cells.size else (None, None)
-        if cells.size and not (-_MAX_SCALED_COORDINATE < lowest.min() and highest.max() < _MAX_SCALED_COORDINATE):
+        if cells.size == 0:
+            self._set_block(np.zeros(3, dtype=np.int64), np.zeros((0, 0, 0), dtype=bool))
+            return
+        lowest, highest = _column_min(cells), _column_max(cells)
+        if not (-_MAX_SCALED_COORDINATE < lowest.min() and highest.max() < _MAX_SCALED_COORDINATE):
             raise ValueError("cells must lie within +-2**52 (queries compute cell indices in float64)")
-        while cells.size and _volume(highest - lowest + 1) > int(max_cells):
+        while _volume(highest - lowest + 1) > int(max_cells):
             # Floor division: cell k of size 2h holds cells 2k and 2k+1 of size h.
             cells, lowest, highest = cells // 2, lowest // 2, highest // 2
             self.cell_size *= 2.0
-        self._build_block(cells, lowest, highest)
+        self._set_block(lowest, _occupied_block(cells, lowest, highest))
 
     @classmethod
     def from_positions(cls, positions, cell_size: float, *, padding: float = 0.0,
@@ -131,34 +137,22 @@ class FluidOccupancy:
         positions = np.asarray(positions)
         if positions.ndim != 2 or positions.shape[1] != 3:
             raise ValueError(f"positions must have shape (n, 3), got {positions.shape}")
-        scaled = np.multiply(positions, 1.0 / _positive(cell_size, "cell_size"), dtype=np.float64)
+        # Divide (not multiply by 1/h): the same rounding as the queries, so a box touching a
+        # particle always reaches that particle's cell.
+        scaled = np.divide(positions, _positive(cell_size, "cell_size"), dtype=np.float64)
         if scaled.size and not (-_MAX_SCALED_COORDINATE < scaled.min() and scaled.max() < _MAX_SCALED_COORDINATE):
             raise ValueError("positions contain NaN/inf or lie too far from the origin for this cell_size")
         return cls(np.floor(scaled, out=scaled).astype(np.int64), cell_size, padding=padding, max_cells=max_cells)
 
-    def _build_block(self, cells: np.ndarray, lowest, highest) -> None:
-        """Dense occupancy over the cells' bounding block [lowest, highest] ((3,) int64)."""
-        if cells.size == 0:
-            self.origin = np.zeros(3, dtype=np.int64)
-            self.shape = (0, 0, 0)
-            self.occupied = np.zeros(self.shape, dtype=bool)
-            self._prefix_sums = np.zeros(1, dtype=np.int64)
-            return
-        self.origin = lowest
-        self.shape = tuple(int(s) for s in highest - lowest + 1)
-        strides = (self.shape[1] * self.shape[2], self.shape[2], 1)
-        # Built column by column (no (m, 3) temporary). Far from the origin the products may
-        # wrap around int64, but the wrap cancels: the result lies in [0, block size).
-        flat = cells[:, 0] * strides[0]
-        flat += cells[:, 1] * strides[1]
-        flat += cells[:, 2]
-        flat -= np.dot(lowest, strides)
-        occupied = np.zeros(self.shape[0] * self.shape[1] * self.shape[2], dtype=bool)
-        occupied[flat] = True
-        self.occupied = occupied.reshape(self.shape)
+    def _set_block(self, origin: np.ndarray, occupied: np.ndarray) -> None:
+        """Store the occupancy block (3D bool) whose cell [0, 0, 0] is world cell ``origin``."""
+        self.origin = origin
+        self.shape = occupied.shape
+        self.occupied = occupied
         # A leading zero plane on every axis, so a block sum needs no bounds special case.
-        sums = np.zeros(tuple(s + 1 for s in self.shape), dtype=np.int64)
-        sums[1:, 1:, 1:] = self.occupied.cumsum(0).cumsum(1).cumsum(2)
+        count_type = np.int32 if occupied.size < 2**31 else np.int64
+        sums = np.zeros(tuple(s + 1 for s in self.shape), dtype=count_type)
+        sums[1:, 1:, 1:] = occupied.cumsum(0, dtype=count_type).cumsum(1).cumsum(2)
         self._prefix_sums = sums.ravel()
 
     @property
@@ -194,11 +188,26 @@ class FluidOccupancy:
         strides = np.array([(self.shape[1] + 1) * (self.shape[2] + 1), self.shape[2] + 1, 1])[:, None]
         start, stop = start * strides, stop * strides  # flat offsets per axis
         x, y, z = (start[0], stop[0]), (start[1], stop[1]), (start[2], stop[2])
-        total = np.zeros(start.shape[1], dtype=np.int64)
+        total = np.zeros(start.shape[1], dtype=self._prefix_sums.dtype)
         for cx, cy, cz in np.ndindex(2, 2, 2):
             corner = np.take(self._prefix_sums, x[cx] + y[cy] + z[cz])
             total += corner if (cx + cy + cz) % 2 else -corner  # the (stop, stop, stop) corner counts +1
         return total
+
+
+def _occupied_block(cells: np.ndarray, lowest: np.ndarray, highest: np.ndarray) -> np.ndarray:
+    """Dense bool block over [lowest, highest] ((3,) int64) with the (m, 3) ``cells`` set."""
+    shape = tuple(int(s) for s in highest - lowest + 1)
+    strides = (shape[1] * shape[2], shape[2], 1)
+    # Built column by column (no (m, 3) temporary). Far from the origin the products may
+    # wrap around int64, but the wrap cancels: the result lies in [0, block size).
+    flat = cells[:, 0] * strides[0]
+    flat += cells[:, 1] * strides[1]
+    flat += cells[:, 2]
+    flat -= np.dot(lowest, strides)
+    occupied = np.zeros(shape[0] * shape[1] * shape[2], dtype=bool)
+    occupied[flat] = True
+    return occupied.reshape(shape)
 
 
 def _column_min(a: np.ndarray) -> np.ndarray:
@@ -262,7 +271,8 @@ def _overlapping(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray) -
     """
     for axis in range(3):
         axis_lo, axis_hi = lo[axis], hi[axis]
-        keep = np.flatnonzero((np.take(axis_lo, a) <= np.take(axis_hi, b)) & (np.take(axis_lo, b) <= np.take(axis_hi, a)))
+        touching = (np.take(axis_lo, a) <= np.take(axis_hi, b)) & (np.take(axis_lo, b) <= np.take(axis_hi, a))
+        keep = np.flatnonzero(touching)
         a, b = np.take(a, keep), np.take(b, keep)
     return a, b
 
@@ -272,7 +282,7 @@ def _expand_ranges(starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, n
     rows = np.flatnonzero(stops > starts)  # many ranges are empty: drop them before repeating
     starts, counts = np.take(starts, rows), np.take(stops, rows) - np.take(starts, rows)
     firsts = np.cumsum(counts) - counts
-    values = np.arange(int(firsts[-1] + counts[-1]) if len(rows) else 0) - np.repeat(firsts - starts, counts)
+    values = np.arange(int(counts.sum())) - np.repeat(firsts - starts, counts)
     return np.repeat(rows, counts), values
 
 
@@ -292,8 +302,9 @@ class _BodyGrid:
     those "large" bodies are paired by sort-and-sweep instead of coarsening the grid.
 
     Cells are hashed into a power-of-two table of about 4n buckets (Warp's HashGrid idea),
-    bits laid out as x|y|z. The z axis (the one needing the fewest cells) never wraps, so the
-    cells z-1, z, z+1 of a column are three consecutive buckets: one range lookup per column.
+    bits laid out as x|y|z in the grid's own axis order, whose z is the world axis needing the
+    fewest cells. z never wraps, so the cells z-1, z, z+1 of a column are three consecutive
+    buckets: one range lookup per column.
     x and y wrap; bucket mates from other cells are dropped by comparing exact keys. A larger
     table means fewer such mates but more memory to clear per call; 4n measured best.
     """
@@ -337,22 +348,24 @@ class _BodyGrid:
     def small_pairs(self, positions: slice) -> np.ndarray:
         """Overlapping small-body pairs found from the grid positions ``positions``: (k, 2) body ids."""
         own = np.arange(self.position_count)[positions]
-        keys = self.keys[own]
-        # Own column: later bodies of this cell and the bodies of the cell above.
-        same_column = self._candidates(own, own + 1, np.take(self.bucket_stop, self.buckets[own] + 1), keys, 0, 1)
-        x, y, z = self.coords[:, own]
+        keys = self.keys[positions]
+        x, y, z = self.coords[:, positions]
         columns = np.concatenate([self._bucket(x + dx, y + dy, z) for dx, dy in _FORWARD_COLUMNS])
-        column_keys = np.concatenate([keys + _pack(np.array([dx, dy, 0])) for dx, dy in _FORWARD_COLUMNS])
-        other_columns = self._candidates(np.tile(own, len(_FORWARD_COLUMNS)), np.take(self.bucket_start, columns - 1),
-                                         np.take(self.bucket_stop, columns + 1), column_keys, -1, 1)
-        return np.concatenate([same_column, other_columns])
+        # Row blocks: the own column (later bodies of this cell, then the cell above), then
+        # each forward column's cells z-1..z+1.
+        query = np.tile(own, len(_FORWARD_COLUMNS) + 1)
+        starts = np.concatenate([own + 1, np.take(self.bucket_start, columns - 1)])
+        stops = np.concatenate([np.take(self.bucket_stop, self.buckets[positions] + 1),
+                                np.take(self.bucket_stop, columns + 1)])
+        column_keys = np.concatenate([keys] + [keys + _pack(np.array([dx, dy, 0])) for dx, dy in _FORWARD_COLUMNS])
+        return self._candidates(query, starts, stops, column_keys)
 
-    def _candidates(self, query, starts, stops, column_keys, dz_min: int, dz_max: int) -> np.ndarray:
+    def _candidates(self, query, starts, stops, column_keys) -> np.ndarray:
         """Body pairs (query[r], p) for grid positions p in [starts[r], stops[r]) whose cell is
-        column_keys[r] shifted by dz_min..dz_max along z, and whose boxes overlap: (k, 2) ids."""
+        in the column column_keys[r] within one cell along z, and whose boxes overlap: (k, 2) ids."""
         rows, partners = _expand_ranges(starts, stops)
-        dz = np.take(self.keys, partners) - np.take(column_keys, rows)  # in [-1, 1] only for that column
-        keep = np.flatnonzero((dz >= dz_min) & (dz <= dz_max))
+        dz = np.take(self.keys, partners) - np.take(column_keys, rows)  # in [-1, 1] only in that column
+        keep = np.flatnonzero(np.abs(dz) <= 1)
         a, b = _overlapping(self.lo, self.hi, np.take(self.body, np.take(query, np.take(rows, keep))),
                             np.take(self.body, np.take(partners, keep)))
         return np.stack([a, b], axis=1)
@@ -397,18 +410,18 @@ def _sweep_pairs(a_lo, a_hi, b_lo, b_hi) -> tuple[np.ndarray, np.ndarray]:
     if a_lo.shape[1] == 0 or b_lo.shape[1] == 0:
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
     axis = _least_overlapping_axis(a_lo, a_hi, b_lo, b_hi)
-    b_order = np.argsort(b_lo[axis], kind="stable")
+    b_order = np.argsort(b_lo[axis])
     b_starts = b_lo[axis, b_order]
     ia, jb = _expand_ranges(np.searchsorted(b_starts, a_lo[axis], "left"),
                             np.searchsorted(b_starts, a_hi[axis], "right"))
-    a_order = np.argsort(a_lo[axis], kind="stable")
+    a_order = np.argsort(a_lo[axis])
     a_starts = a_lo[axis, a_order]
     jb2, ia2 = _expand_ranges(np.searchsorted(a_starts, b_lo[axis], "right"),
                               np.searchsorted(a_starts, b_hi[axis], "right"))
     i = np.concatenate([ia, a_order[ia2]])
     j = np.concatenate([b_order[jb], jb2])
-    a_box, b_box = np.take(a_lo, i, axis=1), np.take(a_hi, i, axis=1)
-    overlap = ((a_box <= np.take(b_hi, j, axis=1)) & (np.take(b_lo, j, axis=1) <= b_box)).all(axis=0)
+    overlap = ((np.take(a_lo, i, axis=1) <= np.take(b_hi, j, axis=1))
+               & (np.take(b_lo, j, axis=1) <= np.take(a_hi, i, axis=1))).all(axis=0)
     return i[overlap], j[overlap]
 
 
@@ -530,6 +543,8 @@ class BroadPhase:
         if np.any(sphere_counts < 0):
             raise ValueError("sphere_counts must be non-negative")
         awake = np.ones(n, dtype=bool) if awake is None else _as_per_body(awake, n, "awake", bool)
+        if fluid is not None and not isinstance(fluid, FluidOccupancy):
+            raise ValueError(f"fluid must be a FluidOccupancy or None, got {type(fluid).__name__}")
         body_lo, body_hi = body_lo - self.margin, body_hi + self.margin
 
         in_fluid, on_static = self._per_body_tests(body_lo, body_hi, fluid, _StaticIndex(static_lo, static_hi))
@@ -551,10 +566,11 @@ class BroadPhase:
         return np.concatenate([r[0] for r in results]), np.concatenate([r[1] for r in results])
 
     def _map_chunks(self, work, n: int) -> list:
-        """work(slice) over ``threads`` contiguous chunks of range(n), results in chunk order."""
-        bounds = np.linspace(0, n, self.threads + 1).astype(int)
+        """work(slice) over up to ``threads`` contiguous chunks of range(n), results in chunk order."""
+        parts = max(1, min(self.threads, n // _MIN_BODIES_PER_THREAD))
+        bounds = np.linspace(0, n, parts + 1).astype(int)
         chunks = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
-        if self._pool is None:
+        if self._pool is None or parts == 1:
             return [work(chunk) for chunk in chunks]
         return list(self._pool.map(work, chunks))
 

@@ -51,6 +51,22 @@ class SolverConfig:
     max_speed: float = _param(0.0, "runaway speed that triggers a dt cut and retry; 0 = the sound speed c0",
                               "m/s", 0.0, 1e5)
     gravity: tuple = _param((0.0, 0.0, -9.81), "gravity vector", "m/s^2")
+    # -- rigid bodies ------------------------------------------------------------------------
+    rigid_sphere_radius: float = _param(0.0, "default discretisation sphere radius of bodies; 0 = spacing/2",
+                                        "m", 0.0, 10.0)
+    coupling: str = _param("boundary", "fluid<->body coupling: 'boundary' (moving Akinci samples in the SPH sums) "
+                           "or 'dem' (spring-dashpot between fluid particles and body spheres)",
+                           choices=("boundary", "dem"))
+    broad_phase: str = _param("heterogeneous", "'heterogeneous': only bodies the CPU broad phase flags go through "
+                              "the GPU narrow phase, the rest fly free on the CPU; 'gpu_all': every body, every step",
+                              choices=("heterogeneous", "gpu_all"))
+    contact_stiffness: float = _param(1.0e4, "DEM normal spring k per sphere contact", "N/m", 1e-3, 1e12)
+    contact_steps: float = _param(20.0, "substeps per DEM contact duration: dt <= t_c/contact_steps, "
+                                  "t_c = pi/omega_d of the lightest sphere pair", "", 4.0, 1e4)
+    sleep_time: float = _param(0.5, "a body resting on static geometry (speed < sleep_speed) this long falls "
+                               "asleep until something awake touches it; 0 disables sleeping", "s", 0.0, 1e3)
+    sleep_speed: float = _param(0.02, "speed [m/s] (and angular speed times body radius) below which a body "
+                                "counts as resting", "m/s", 0.0, 10.0)
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any] | None, where: str = "parameters") -> "SolverConfig":

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .boundary import WALL_CONTACT_RANGE, wall_contact_accel, wall_contact_gains
+from .boundary import WALL_CONTACT_RANGE, BoundarySet, wall_contact_accel, wall_contact_gains
 from .hashing import SpatialHash
 from .kernels import poly6, poly6_grad, poly6_laplacian, spiky_grad, viscosity_laplacian
 from .model import EOS_TAIT, Model
@@ -57,8 +57,8 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
                    rho: wp.array(dtype=float), p: wp.array(dtype=float),
                    static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
                    friction: wp.array(dtype=float), has_static: int,
-                   mass: float, h: float, mu: float, sigma: float, surface_threshold: float,
-                   contact_range: float, contact_k: float, contact_c: float,
+                   mass: float, h: float, grad_correction: float, mu: float, sigma: float,
+                   surface_threshold: float, contact_range: float, contact_k: float, contact_c: float,
                    gravity: wp.vec3, a_out: wp.array(dtype=wp.vec3)):
     tid = wp.tid()
     i = wp.hash_grid_point_id(fluid_grid, tid)
@@ -99,7 +99,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
                 f_pressure -= (psi[b] * p_i / rhoi) * spiky_grad(r, dist, h)
                 f_visc -= (friction[b] * psi[b] * viscosity_laplacian(dist, h) / rhoi) * vi
                 a_contact += wall_contact_accel(r, dist, vi, contact_range, contact_k, contact_c)
-    f = f_pressure + mu * f_visc
+    f = grad_correction * f_pressure + mu * f_visc
     if sigma > 0.0:
         n_len = wp.length(normal)
         if n_len > surface_threshold:
@@ -141,6 +141,7 @@ class FluidSolver:
         self.stiffness = model.tait_stiffness if model.eos == EOS_TAIT else cfg.mueller_stiffness
         self.contact_range = WALL_CONTACT_RANGE * cfg.spacing
         self.contact_k, self.contact_c = wall_contact_gains(model.sound_speed, model.h)
+        self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
         with wp.ScopedDevice(model.device):
             self.max_speed = wp.zeros(1, dtype=float)
             self.max_accel = wp.zeros(1, dtype=float)
@@ -151,30 +152,46 @@ class FluidSolver:
         self.max_accel.zero_()
         self.bad_count.zero_()
 
-    def evaluate(self, state: State) -> None:
-        """Hash, density, pressure and accelerations for the current positions."""
+    def evaluate(self, state: State, hooks=None) -> None:
+        """Hash, density, pressure and accelerations for the current positions.
+
+        ``hooks`` (optional, e.g. the rigid-body solver) gets ``fluid_density(solver, state)``
+        after the density pass and ``fluid_accel(solver, state)`` after the force pass, to add
+        moving-boundary or DEM contributions.
+        """
         m, n = self.model, state.count
         if n == 0:
             return
         cfg = m.config
+        bnd = self.boundary
         self.fluid_hash.build(state.x)
-        static_id = m.static_hash.id if m.boundary_count else self.fluid_hash.id
-        has_static = 1 if m.boundary_count else 0
-        wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, m.boundary_positions,
-                                       m.boundary_psi, has_static, m.particle_mass, m.h, m.rest_density,
+        static_id = bnd.table.id if bnd.count else self.fluid_hash.id
+        has_static = 1 if bnd.count else 0
+        wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions,
+                                       bnd.psi, has_static, m.particle_mass, m.h, m.rest_density,
                                        m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p],
                   device=m.device)
+        if hooks is not None:
+            hooks.fluid_density(self, state)
         wp.launch(compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho, state.p, static_id,
-                                      m.boundary_positions, m.boundary_psi, m.boundary_friction, has_static,
-                                      m.particle_mass, m.h, cfg.viscosity, cfg.surface_tension,
+                                      bnd.positions, bnd.psi, bnd.friction, has_static,
+                                      m.particle_mass, m.h, m.gradient_correction, cfg.viscosity, cfg.surface_tension,
                                       cfg.surface_threshold, self.contact_range, self.contact_k, self.contact_c,
                                       m.gravity, state.a], device=m.device)
+        if hooks is not None:
+            hooks.fluid_accel(self, state)
 
-    def substep(self, state: State, dt: float) -> None:
+    def integrate(self, state: State, dt: float) -> None:
+        """Advance the fluid by dt [s] with the accelerations of the last :meth:`evaluate`."""
         n = state.count
         if n == 0:
             return
-        self.evaluate(state)
         wp.launch(integrate_particles, n, [state.x, state.v, state.a, dt, self.integrator, self.model.max_speed,
                                            self.max_speed, self.max_accel, self.bad_count],
                   device=self.model.device)
+
+    def substep(self, state: State, dt: float) -> None:
+        if state.count == 0:
+            return
+        self.evaluate(state)
+        self.integrate(state, dt)

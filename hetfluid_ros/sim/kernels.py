@@ -84,3 +84,18 @@ def lattice_poly6_sum(spacing: float, h: float) -> float:
     ax = np.arange(-n, n + 1) * spacing
     gx, gy, gz = np.meshgrid(ax, ax, ax, indexing="ij")
     return float(poly6_np(np.sqrt(gx**2 + gy**2 + gz**2), h).sum())
+
+
+def lattice_spiky_moment(spacing: float, h: float) -> float:
+    """-(1/3) sum_j V_j r_j . grad W_spiky(r_j) over a full lattice, V_j = 1/lattice_poly6_sum.
+
+    It is 1 for the continuous kernel; on the dx lattice at h = 2 dx it is 0.947, so an
+    uncorrected spiky pressure gradient is 5% weak and the hydrostatic pressure 5% high.
+    """
+    n = int(math.ceil(h / spacing))
+    ax = np.arange(-n, n + 1) * spacing
+    gx, gy, gz = np.meshgrid(ax, ax, ax, indexing="ij")
+    r = np.sqrt(gx**2 + gy**2 + gz**2)
+    r = r[(r > 0) & (r < h)]
+    dw_dr = SPIKY_GRAD_FACTOR / h**6 * (h - r) ** 2
+    return float(-(r * dw_dr).sum() / (3.0 * lattice_poly6_sum(spacing, h)))

@@ -17,7 +17,7 @@ from . import sampling
 from .boundary import akinci_psi
 from .config import SolverConfig
 from .hashing import SpatialHash
-from .kernels import lattice_poly6_sum
+from .kernels import lattice_poly6_sum, lattice_spiky_moment
 from .state import State
 
 EOS_TAIT = 0
@@ -126,6 +126,8 @@ class Model:
         self.rest_density = cfg.rest_density
         # mass such that a full lattice has exactly rho0 (Müller's poly6 lattice sum is not 1/dx^3)
         self.particle_mass = cfg.rest_density / lattice_poly6_sum(cfg.spacing, self.h)
+        # renormalise the spiky gradient so a linear pressure field has the exact gradient on the lattice
+        self.gradient_correction = 1.0 / lattice_spiky_moment(cfg.spacing, self.h)
         self.gravity = wp.vec3(*cfg.gravity)
 
         fluid = np.concatenate(builder.fluid_positions) if builder.fluid_positions else np.zeros((0, 3))

@@ -139,7 +139,7 @@ class World:
             wp.launch(compute_boundary_forces, m.boundary_count,
                       [self.solver.fluid_hash.id, self.state.x, self.state.v, self.state.rho, self.state.p,
                        m.boundary_positions, m.boundary_psi, m.boundary_friction, m.particle_mass,
-                       m.config.viscosity, m.h, self.solver.contact_range, self.solver.contact_k,
+                       m.config.viscosity, m.h, m.gradient_correction, self.solver.contact_range, self.solver.contact_k,
                        self.solver.contact_c, out], device=m.device)
         return out.numpy().astype(np.float64)
 

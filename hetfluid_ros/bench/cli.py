@@ -1,0 +1,79 @@
+"""hetfluid-bench: validation cases and throughput benchmarks.
+
+  hetfluid-bench validate [--case NAME] [--device D] [--quick] [--json F]
+  hetfluid-bench perf [--particles N] [--frames F] [--device D] [--compare-example] [--json F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..sim.device import resolve_device
+
+
+def _cases() -> dict:
+    from . import validate
+
+    cases = dict(validate.CASES)
+    try:  # rigid-body cases live beside the fluid ones
+        from . import validate_rigid
+
+        cases.update(getattr(validate_rigid, "CASES", {}))
+    except ImportError:
+        pass
+    return cases
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hetfluid-bench", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="suite", required=True)
+    v = sub.add_parser("validate", help="run validation cases")
+    v.add_argument("--case", action="append", help="case name (repeatable; default: all)")
+    v.add_argument("--device", default="auto")
+    v.add_argument("--quick", action="store_true", help="coarse resolution meant for CI")
+    v.add_argument("--json", help="write the results to this file")
+    f = sub.add_parser("perf", help="fluid-only particle-steps per second")
+    f.add_argument("--particles", type=int, default=1_000_000)
+    f.add_argument("--frames", type=int, default=20)
+    f.add_argument("--device", default="auto")
+    f.add_argument("--compare-example", action="store_true", help="also run Warp's example_sph")
+    f.add_argument("--json")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        device = resolve_device(args.device)
+    except ValueError as exc:
+        print(f"hetfluid-bench: error: {exc}", file=sys.stderr)
+        return 2
+    if args.suite == "validate":
+        cases = _cases()
+        names = args.case or list(cases)
+        unknown = [n for n in names if n not in cases]
+        if unknown:
+            print(f"hetfluid-bench: error: unknown case {unknown[0]!r} (known: {', '.join(cases)})", file=sys.stderr)
+            return 2
+        result = {"suite": "validate", "device": device, "quick": bool(args.quick), "cases": {}}
+        for name in names:
+            result["cases"][name] = cases[name](device=device, quick=args.quick)
+            figures = {k: v for k, v in result["cases"][name].items() if not isinstance(v, list)}
+            print(f"{name}: {json.dumps(figures)}")
+    else:
+        from . import perf
+
+        result = perf.run(args.particles, device, args.frames, args.compare_example)
+        print(json.dumps(result, indent=2))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,393 @@
+"""The ``hetfluid`` node: parameters, topics and services around a SimRunner on its own thread.
+
+Thin by design: physics lives in ``sim/``, request parsing in :mod:`.marker_parsing`, the frame
+boundary semantics and output building in :mod:`.runner`, recording in :mod:`.recording`.
+
+Threads: the executor (main thread) only queues requests and flips flags; the simulation thread
+applies queued requests at frame boundaries, steps, publishes and records. Service calls that
+change the simulation (~/reset, ~/step) wait for the simulation thread to apply them (bounded).
+Shutdown: SIGINT/SIGTERM set a flag; the main loop then stops the simulation thread, closes the
+MCAP recording (complete file) and exits 0.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import rclpy
+import rclpy.exceptions
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.signals import SignalHandlerOptions
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Empty
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..io import convert
+from ..sim.device import resolve_device
+from ..sim.scenes import SceneError, load_scene
+from ..sim.world import SimulationDiverged
+from . import parameters as P
+from .recording import OUTPUT_TOPICS, REQUEST_TOPICS, SessionRecorder, scene_yaml_text
+from .runner import FLUID_ADD, RESET, SPAWN, OutputSettings, RateMeter, SimRunner, build_outputs, build_world, \
+    due_outputs, sim_status
+
+SERVICE_TIMEOUT_S = 60.0
+_MSG_TYPES = {"cloud": PointCloud2, "rigid": PointCloud2, "poses": PoseArray, "markers": MarkerArray,
+              "status": DiagnosticArray, "clock": Clock}
+
+
+@dataclass
+class _Command:
+    kind: str
+    msg: object
+    done: threading.Event | None = None
+    results: list = field(default_factory=list)
+
+
+class HetfluidNode(Node):
+    """Fluid + rigid-body simulation as a ROS 2 node (see msg_docs/ for every topic and service)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("hetfluid", **kwargs)
+        self._defs: dict[str, P.ParamDef] = {}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        for d in P.NODE_PARAMS:
+            self._declare(d)
+        scene_arg = self.get_parameter("scene").value
+        self.scene = load_scene(scene_arg)  # SceneError -> main() reports it
+        for d in P.solver_defs(self.scene.config):
+            self._declare(d)
+        values = {name: self.get_parameter(name).value for name in self._defs}
+        overrides = P.solver_overrides(values)
+        self.scene = load_scene(scene_arg, overrides)
+        self.device = resolve_device(values["device"])
+        self.frame_id = values["frame_id"].lstrip("/")
+        self.get_logger().info(f"building scene {self.scene.name!r} on {self.device} (first use compiles kernels)")
+        world = build_world(self.scene, self.device, values["max_spheres_per_body"], values["broad_phase"])
+        self.runner = SimRunner(world, self.frame_id)
+        self.settings = self._output_settings(values)
+        self.real_time_factor = float(values["real_time_factor"])
+        self.status_period = 1.0 / float(values["publish.status_rate"])
+        self.duration = float(values["duration"])
+
+        # topics and services
+        self.topics = {}
+        self._pubs = {}
+        for key, (rel, _type, qos) in OUTPUT_TOPICS.items():
+            kwargs = {"qos_overriding_options": QoSOverridingOptions.with_default_policies()} \
+                if key in ("cloud", "rigid") else {}
+            pub = self.create_publisher(_MSG_TYPES[key], rel if rel.startswith("/") else "~/" + rel, qos, **kwargs)
+            self._pubs[key] = pub
+            self.topics[key] = pub.topic_name
+        sub_spawn = self.create_subscription(MarkerArray, "~/spawn", lambda m: self._enqueue(SPAWN, m),
+                                             REQUEST_TOPICS[SPAWN][2])
+        sub_fluid = self.create_subscription(Marker, "~/fluid/add", lambda m: self._enqueue(FLUID_ADD, m),
+                                             REQUEST_TOPICS[FLUID_ADD][2])
+        self.topics[SPAWN], self.topics[FLUID_ADD] = sub_spawn.topic_name, sub_fluid.topic_name
+        srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(SetBool, "~/pause", self._on_pause)
+        self.create_service(Trigger, "~/step", self._on_step)
+        self.topics[RESET] = self.resolve_service_name(srv_reset.srv_name)
+
+        # recording
+        self.recorder = None
+        mcap_path = values["mcap.path"]
+        if mcap_path:
+            self.recorder = SessionRecorder(mcap_path, self.topics, {
+                "scene": scene_arg, "scene_source": self.scene.source, "scene_yaml": scene_yaml_text(scene_arg),
+                "device": str(self.device), "frame_id": self.frame_id, "frame_dt_ns": str(self.runner.frame_dt_ns),
+                "parameters": {k: P.jsonable(v) for k, v in values.items()},
+                "solver_overrides": {k: P.jsonable(v) for k, v in overrides.items()},
+                "bodies_available": self.runner.bodies,
+                "node": self.get_fully_qualified_name(), "started_wall": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                                                        time.gmtime())},
+                qos={k: OUTPUT_TOPICS[k][2] for k in OUTPUT_TOPICS})
+            self.get_logger().info(f"recording to {mcap_path}")
+
+        # simulation thread
+        self._commands: queue.SimpleQueue[_Command] = queue.SimpleQueue()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.finished = threading.Event()
+        self.paused = bool(values["start_paused"])
+        self._step_requests: list[_Command] = []
+        self._lock = threading.Lock()
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="hetfluid-sim", daemon=True)
+        self._thread.start()
+        self.get_logger().info(
+            f"scene {self.scene.name!r}: {world.state.count} fluid particles on {self.device}, frame "
+            f"{self.runner.frame_dt * 1e3:.2f} ms, bodies {'on' if self.runner.bodies else 'unavailable'}")
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare(self, d: P.ParamDef) -> None:
+        self._defs[d.name] = d
+        self.declare_parameter(d.name, d.default, P.descriptor(d))
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            d = self._defs.get(p.name)
+            if d is None:
+                continue  # e.g. use_sim_time, qos_overrides.*
+            reason = P.validate(d, p.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        if hasattr(self, "runner"):  # after construction: apply the run-time settings
+            for p in params:
+                self._apply_parameter(p.name, p.value)
+        return SetParametersResult(successful=True)
+
+    def _apply_parameter(self, name, value) -> None:
+        s = self.settings
+        if name == "publish.cloud_rate":
+            s.cloud_rate = float(value)
+        elif name == "publish.poses_rate":
+            s.poses_rate = float(value)
+        elif name == "publish.rigid_points":
+            s.rigid_points = bool(value)
+        elif name == "publish.cloud_decimation":
+            s.cloud_decimation = int(value)
+        elif name == "publish_clock":
+            s.publish_clock = bool(value)
+        elif name == "publish.status_rate":
+            self.status_period = 1.0 / float(value)
+        elif name == "real_time_factor":
+            self.real_time_factor = float(value)
+            self._wake.set()
+
+    @staticmethod
+    def _output_settings(values) -> OutputSettings:
+        return OutputSettings(cloud_rate=float(values["publish.cloud_rate"]),
+                              poses_rate=float(values["publish.poses_rate"]),
+                              rigid_points=bool(values["publish.rigid_points"]),
+                              cloud_decimation=int(values["publish.cloud_decimation"]),
+                              publish_clock=bool(values["publish_clock"]))
+
+    # -- inputs (executor thread: queue only) -------------------------------------------------
+    def _enqueue(self, kind, msg, done=None) -> _Command:
+        cmd = _Command(kind, msg, done)
+        self._commands.put(cmd)
+        self._wake.set()
+        return cmd
+
+    def _on_reset(self, request, response):
+        cmd = self._enqueue(RESET, Empty(), threading.Event())
+        if not cmd.done.wait(SERVICE_TIMEOUT_S):
+            response.success, response.message = False, "timed out waiting for the simulation thread"
+            return response
+        r = cmd.results[0]
+        response.success, response.message = r.accepted, f"{r.reason} (frame {r.frame})"
+        return response
+
+    def _on_pause(self, request, response):
+        with self._lock:
+            was = self.paused
+            self.paused = bool(request.data)
+        self._wake.set()
+        response.success = True
+        response.message = f"{'paused' if request.data else 'running'} (was {'paused' if was else 'running'}) " \
+                           f"at frame {self.runner.frame_index}"
+        return response
+
+    def _on_step(self, request, response):
+        with self._lock:
+            if not self.paused:
+                response.success, response.message = False, "not paused: call ~/pause with data=true first"
+                return response
+            cmd = _Command("step", None, threading.Event())
+            self._step_requests.append(cmd)
+        self._wake.set()
+        if not cmd.done.wait(SERVICE_TIMEOUT_S):
+            response.success, response.message = False, "timed out waiting for the simulation thread"
+            return response
+        response.success = bool(cmd.results and cmd.results[0])
+        response.message = cmd.results[1] if len(cmd.results) > 1 else ""
+        return response
+
+    # -- simulation thread --------------------------------------------------------------------
+    def _run(self) -> None:
+        runner = self.runner
+        meter = RateMeter()
+        last_status = time.perf_counter()
+        pace_wall, pace_sim = time.perf_counter(), runner.sim_time
+        try:
+            self._publish_outputs(["poses", "markers", "cloud"] + (["clock"] if self.settings.publish_clock else []))
+            while not self._stop.is_set():
+                applied = self._apply_commands()
+                with self._lock:
+                    step_cmd = self._step_requests.pop(0) if (self.paused and self._step_requests) else None
+                    paused = self.paused
+                if paused and step_cmd is None:
+                    if applied:  # show the change now; not recorded (a recording has one output set per frame)
+                        self._publish_outputs(["poses", "markers", "cloud"], record=False)
+                    if time.perf_counter() - last_status >= self.status_period:
+                        self._publish_status(meter.take(), "paused")
+                        last_status = time.perf_counter()
+                    self._wake.wait(0.05)
+                    self._wake.clear()
+                    pace_wall, pace_sim = time.perf_counter(), runner.sim_time
+                    continue
+                if self.error is not None:  # diverged: wait for ~/reset
+                    self._wake.wait(0.05)
+                    self._wake.clear()
+                    continue
+                try:
+                    stats = runner.step()
+                except SimulationDiverged as exc:
+                    self.error = str(exc)
+                    self.get_logger().error(f"simulation diverged: {exc}; waiting for ~/reset")
+                    self._publish_status(meter.take(), f"diverged: {exc}", level="error")
+                    if step_cmd:
+                        step_cmd.results[:] = [False, f"diverged: {exc}"]
+                        step_cmd.done.set()
+                    continue
+                meter.add(stats, runner.frame_dt)
+                self._publish_outputs(due_outputs(self.settings, runner.frame_index, runner.frame_dt))
+                if step_cmd:
+                    step_cmd.results[:] = [True, f"stepped to frame {runner.frame_index} "
+                                                 f"(t={runner.sim_time:.4f} s, {stats.substeps} substeps)"]
+                    step_cmd.done.set()
+                now = time.perf_counter()
+                if now - last_status >= self.status_period:
+                    self._publish_status(meter.take(), "running")
+                    last_status = now
+                if self.duration > 0 and runner.sim_time >= self.duration - 1e-9:
+                    self._publish_status(meter.take(), f"duration {self.duration:g} s reached")
+                    self.finished.set()
+                    break
+                pace_wall, pace_sim = self._pace(pace_wall, pace_sim)
+        except Exception as exc:  # never die silently: report, then let main() shut down
+            self.get_logger().fatal(f"simulation thread failed: {exc!r}")
+            self.error = repr(exc)
+            self.finished.set()
+            raise
+
+    def _pace(self, wall0: float, sim0: float) -> tuple[float, float]:
+        rtf = self.real_time_factor
+        if rtf <= 0:
+            return time.perf_counter(), self.runner.sim_time
+        target = wall0 + (self.runner.sim_time - sim0) / rtf
+        delay = target - time.perf_counter()
+        if delay > 0:
+            self._stop.wait(delay)
+            return wall0, sim0
+        if delay < -0.25:  # running behind: do not try to catch up in a burst
+            return time.perf_counter(), self.runner.sim_time
+        return wall0, sim0
+
+    def _apply_commands(self) -> bool:
+        applied = False
+        j = 0
+        while True:
+            try:
+                cmd = self._commands.get_nowait()
+            except queue.Empty:
+                return applied
+            runner = self.runner
+            stamp = runner.request_stamp_ns(j)
+            j += 1
+            cmd.results = runner.apply(cmd.kind, cmd.msg)
+            applied = True
+            if cmd.kind == RESET:
+                self.error = None
+            if self.recorder is not None:
+                self.recorder.request(cmd.kind, cmd.msg, stamp)
+            for r in cmd.results:
+                log = self.get_logger().info if r.accepted else self.get_logger().warning
+                log(f"{r.kind} {r.action} {r.target}: {'accepted' if r.accepted else 'rejected'}: {r.reason}")
+            self._emit("status", convert.diagnostic_array(runner.stamp_ns, [r.status(runner.stamp_ns)
+                                                                             for r in cmd.results]))
+            if cmd.done is not None:
+                cmd.done.set()
+
+    def _publish_outputs(self, keys, record: bool = True) -> None:
+        if not keys:
+            return
+        try:
+            msgs = build_outputs(self.runner, keys, self.settings)
+        except convert.NonFiniteError as exc:
+            self._publish_status({}, f"frame {self.runner.frame_index} not published: {exc}", level="error")
+            return
+        for key in ("clock", "cloud", "rigid", "poses", "markers"):
+            if key in msgs:
+                self._emit(key, msgs[key], record)
+
+    def _publish_status(self, rates: dict, message: str, level: str | None = None) -> None:
+        if level is None:
+            level = "error" if self.error else "ok"
+        extra = {"paused": self.paused, "real_time_factor_target": self.real_time_factor}
+        if self.error:
+            extra["error"] = self.error
+            message = f"{message}; error: {self.error}" if self.error not in message else message
+        st = sim_status(self.runner, rates, level, message, extra)
+        self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, [st]))
+
+    def _emit(self, key, msg, record: bool = True) -> None:
+        self._pubs[key].publish(msg)
+        if record and self.recorder is not None:
+            self.recorder.output(key, msg, self.runner.stamp_ns)
+
+    # -- shutdown -----------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Stop the simulation thread and finish the recording (idempotent)."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join()
+        if self.recorder is not None:
+            self.recorder.close({"frames": self.runner.frame_index, "sim_time_s": self.runner.sim_time,
+                                 "requests_recorded": self.recorder.requests_recorded,
+                                 "error": self.error or ""})
+            self.get_logger().info(f"recording complete: {self.recorder.path}")
+
+
+def main(args=None) -> int:
+    """``ros2 run hetfluid_ros hetfluid_node [--ros-args -p scene:=dam_break ...]``."""
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop.set()
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    code = 0
+    try:
+        try:
+            node = HetfluidNode()
+        except (SceneError, ValueError, rclpy.exceptions.ParameterException) as exc:
+            print(f"hetfluid_node: error: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and not node.finished.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        if node.finished.is_set() and node.error:
+            code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        for s, h in previous.items():
+            signal.signal(s, h)
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

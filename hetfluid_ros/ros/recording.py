@@ -1,0 +1,102 @@
+"""What a hetfluid recording holds, shared by the node, ``hetfluid-sim --mcap`` and the resimulator.
+
+Topics: every output (``OUTPUT_TOPICS``) and every applied request on its input topic
+(``REQUEST_TOPICS``; a ``~/reset`` call is recorded as std_msgs/Empty on the service name).
+Log time = timeline stamp (see :mod:`hetfluid_ros.ros.runner`): a request's frame is
+``log_time // frame_dt_ns``. Metadata record ``hetfluid``: scene (name or path, and the YAML text
+of a scene file), device, every node parameter (JSON), frame_dt_ns, topic names; record
+``hetfluid.summary`` (written at close): frames, simulated time, requests applied.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from ..io.mcap_log import McapRecorder
+from .runner import FLUID_ADD, RESET, SPAWN
+
+METADATA_NAME = "hetfluid"
+SUMMARY_NAME = "hetfluid.summary"
+FORMAT_VERSION = "1"
+
+RELIABLE_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+REQUEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+
+# key: (relative name, message type, default QoS)
+OUTPUT_TOPICS = {
+    "cloud": ("fluid/points", "sensor_msgs/msg/PointCloud2", qos_profile_sensor_data),
+    "rigid": ("rigid/points", "sensor_msgs/msg/PointCloud2", qos_profile_sensor_data),
+    "poses": ("bodies/poses", "geometry_msgs/msg/PoseArray", RELIABLE_10),
+    "markers": ("bodies/markers", "visualization_msgs/msg/MarkerArray", RELIABLE_10),
+    "status": ("status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS),
+    "clock": ("/clock", "rosgraph_msgs/msg/Clock", RELIABLE_10),
+}
+REQUEST_TOPICS = {
+    SPAWN: ("spawn", "visualization_msgs/msg/MarkerArray", REQUEST_QOS),
+    FLUID_ADD: ("fluid/add", "visualization_msgs/msg/Marker", REQUEST_QOS),
+    RESET: ("reset", "std_msgs/msg/Empty", REQUEST_QOS),
+}
+
+
+def topic_name(relative: str, node_fqn: str = "/hetfluid") -> str:
+    """``fluid/points`` -> ``/hetfluid/fluid/points``; absolute names stay."""
+    return relative if relative.startswith("/") else node_fqn.rstrip("/") + "/" + relative
+
+
+def default_topics(node_fqn: str = "/hetfluid") -> dict[str, str]:
+    """Fully qualified names of every recorded topic, by key (outputs and request kinds)."""
+    return {k: topic_name(v[0], node_fqn) for k, v in {**OUTPUT_TOPICS, **REQUEST_TOPICS}.items()}
+
+
+def scene_yaml_text(scene_arg: str) -> str:
+    """The YAML text of a scene file (empty for a built-in scene)."""
+    p = Path(scene_arg)
+    return p.read_text() if p.is_file() else ""
+
+
+class SessionRecorder:
+    """An McapRecorder with the hetfluid topics registered and the run's metadata written."""
+
+    def __init__(self, path: str, topics: dict[str, str], metadata: dict, qos: dict | None = None,
+                 outputs=tuple(OUTPUT_TOPICS), requests=tuple(REQUEST_TOPICS)):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self.recorder = McapRecorder(path)
+        self.path = path
+        self.topics = dict(topics)
+        self.requests_recorded = 0
+        self._keys = set()
+        for key in (*outputs, *requests):
+            rel, type_name, default_qos = {**OUTPUT_TOPICS, **REQUEST_TOPICS}[key]
+            self.recorder.add_topic(self.topics[key], type_name, (qos or {}).get(key, default_qos))
+            self._keys.add(key)
+        meta = {k: v if isinstance(v, str) else json.dumps(v) for k, v in metadata.items()}
+        meta.setdefault("format_version", FORMAT_VERSION)
+        meta["topics"] = json.dumps(self.topics)
+        self.recorder.add_metadata(METADATA_NAME, meta)
+        self._closed = False
+
+    def output(self, key: str, msg, stamp_ns: int) -> None:
+        if key in self._keys:
+            self.recorder.write(self.topics[key], msg, stamp_ns)
+
+    def request(self, kind: str, msg, stamp_ns: int) -> None:
+        self.recorder.write(self.topics[kind], msg, stamp_ns)
+        self.requests_recorded += 1
+
+    def close(self, summary: dict | None = None) -> None:
+        """Write the summary record and finish the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if summary is not None:
+                self.recorder.add_metadata(SUMMARY_NAME, {k: str(v) for k, v in summary.items()})
+        finally:
+            self.recorder.close()

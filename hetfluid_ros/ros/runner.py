@@ -1,0 +1,296 @@
+"""The simulation session behind the node: a World, requests applied at frame boundaries, outputs.
+
+No rclpy Node here. The node drives a :class:`SimRunner` from its simulation thread; the
+resimulator (``hetfluid-replay --resimulate``) drives one from a recording. Both apply the same
+request messages through :meth:`SimRunner.apply` at the same frame index and build their outputs
+with :class:`OutputSchedule` + :func:`build_outputs`, which is what makes a resimulation
+reproduce a live run bit for bit on one device.
+
+Timeline: ``frame_index`` counts the frames stepped since start and never goes back (``~/reset``
+restores the scene but not the timeline), so stamps, /clock and recordings are monotonic.
+Outputs of frame n carry stamp ``n * frame_dt_ns``; the j-th request applied at the boundary
+before frame n+1 is recorded at ``n * frame_dt_ns + 1 + j``, so ``frame = log_time // frame_dt_ns``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..io import convert
+from ..sim.scenes import Scene
+from ..sim.world import FrameStats, World
+from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_fluid_marker, parse_spawn_marker
+
+SPAWN, FLUID_ADD, RESET = "spawn", "fluid_add", "reset"
+COMMAND_KINDS = (SPAWN, FLUID_ADD, RESET)
+"""Request kinds; their topics are ``~/spawn`` (MarkerArray), ``~/fluid/add`` (Marker), ``~/reset`` (the
+service; recorded as std_msgs/Empty on the service's name)."""
+
+
+def bodies_supported(world: World) -> bool:
+    """Whether this build's World has rigid bodies (the rigid-body API)."""
+    return all(hasattr(world, a) for a in ("add_body", "remove_body", "clear_bodies", "body_names", "body_specs",
+                                           "body_poses"))
+
+
+@dataclass
+class RequestResult:
+    """The outcome of one request (one marker, one fluid box, one reset)."""
+
+    kind: str  # spawn | fluid_add | reset
+    action: str  # ADD, DELETE, DELETEALL, RESET
+    target: str  # body name, 'fluid', 'world'
+    accepted: bool
+    reason: str  # what happened, or why it was refused
+    frame: int  # frame_index at the boundary where it was applied (it affects frame + 1 onwards)
+    sim_time: float  # timeline time of that boundary [s]
+
+    def status(self, stamp_ns: int):
+        name = f"hetfluid: request {self.kind} {self.action} {self.target}"
+        msg = ("accepted: " if self.accepted else "rejected: ") + self.reason
+        return convert.diagnostic_status(name, "ok" if self.accepted else "error", msg, {
+            "request": self.kind, "action": self.action, "target": self.target,
+            "accepted": self.accepted, "reason": self.reason, "frame": self.frame,
+            "sim_time": self.sim_time})
+
+
+def build_world(scene: Scene, device: str, max_spheres_per_body: int | None = None,
+                broad_phase: bool = True) -> World:
+    """The World for a scene, with the node's rigid-body settings where this World supports them."""
+    model = scene.finalize(device)
+    params = inspect.signature(World).parameters
+    kwargs = {}
+    if "broad_phase" in params:
+        kwargs["broad_phase"] = broad_phase
+    if "max_spheres_per_body" in params and max_spheres_per_body is not None:
+        kwargs["max_spheres_per_body"] = max_spheres_per_body
+    world = World(model, **kwargs)
+    if max_spheres_per_body is not None and hasattr(world, "max_spheres_per_body"):
+        world.max_spheres_per_body = int(max_spheres_per_body)
+    if hasattr(world, "broad_phase") and not callable(getattr(world, "broad_phase")) \
+            and isinstance(getattr(world, "broad_phase"), bool):
+        world.broad_phase = bool(broad_phase)
+    return world
+
+
+class SimRunner:
+    """A World plus the request semantics of the node; everything here runs on one thread."""
+
+    def __init__(self, world: World, frame_id: str = "world"):
+        self.world = world
+        self.frame_id = frame_id
+        self.frame_dt = float(world.model.config.frame_dt)
+        self.frame_dt_ns = int(round(self.frame_dt * convert.NS_PER_S))
+        self.frame_index = 0
+        self.bodies = bodies_supported(world)
+        self.last_stats: FrameStats | None = None
+
+    # -- time -------------------------------------------------------------------------------------
+    @property
+    def stamp_ns(self) -> int:
+        """Timeline stamp of the current state (end of frame ``frame_index``) [ns]."""
+        return self.frame_index * self.frame_dt_ns
+
+    @property
+    def sim_time(self) -> float:
+        return self.frame_index * self.frame_dt
+
+    def request_stamp_ns(self, j: int) -> int:
+        """Log time of the j-th request applied at the current boundary (see the module docstring)."""
+        return self.stamp_ns + 1 + j
+
+    def frame_of_log_time(self, log_time_ns: int) -> int:
+        return int(log_time_ns) // self.frame_dt_ns
+
+    # -- requests ---------------------------------------------------------------------------------
+    def apply(self, kind: str, msg) -> list[RequestResult]:
+        """Apply one request message now (between frames); never raises for bad input."""
+        if kind == SPAWN:
+            return [self._apply_spawn(m) for m in msg.markers] if isinstance(msg, MarkerArray) else \
+                [self._result(SPAWN, "?", "?", False, f"expected a MarkerArray, got {type(msg).__name__}")]
+        if kind == FLUID_ADD:
+            return [self._apply_fluid(msg)]
+        if kind == RESET:
+            self.world.reset()  # World.reset() owns what a reset means for bodies
+            return [self._result(RESET, "RESET", "world", True,
+                                 f"scene restored ({self.world.state.count} fluid particles)")]
+        raise ValueError(f"unknown request kind {kind!r}")
+
+    def _result(self, kind, action, target, ok, reason) -> RequestResult:
+        return RequestResult(kind, action, target, ok, reason, self.frame_index, self.sim_time)
+
+    def _apply_spawn(self, marker: Marker) -> RequestResult:
+        action = ACTION_NAMES.get(marker.action, str(marker.action))
+        name = marker_name(marker)
+        try:
+            req = parse_spawn_marker(marker, self.frame_id)
+        except RequestError as exc:
+            return self._result(SPAWN, action, name, False, str(exc))
+        if not self.bodies:
+            return self._result(SPAWN, action, name, False, "rigid bodies are not available in this build (fluid only)")
+        w = self.world
+        if req.action == "delete_all":
+            removed = w.clear_bodies()
+            return self._result(SPAWN, action, "*", True, f"removed {removed} dynamic bodies")
+        if req.action == "delete":
+            if w.remove_body(req.name):
+                return self._result(SPAWN, action, name, True, "removed")
+            return self._result(SPAWN, action, name, False, f"no body named {name!r}")
+        replaced = req.name in w.body_names()
+        try:
+            w.add_body(req.spec)
+        except (ValueError, OSError) as exc:
+            return self._result(SPAWN, action, name, False, str(exc))
+        what = f"{req.spec.shape} {'static' if req.spec.static else 'dynamic'}"
+        return self._result(SPAWN, action, name, True, ("replaced " if replaced else "added ") + what)
+
+    def _apply_fluid(self, marker) -> RequestResult:
+        if not isinstance(marker, Marker):
+            return self._result(FLUID_ADD, "?", "fluid", False, f"expected a Marker, got {type(marker).__name__}")
+        action = ACTION_NAMES.get(marker.action, str(marker.action))
+        try:
+            req = parse_fluid_marker(marker, self.frame_id)
+            added = self.world.add_fluid_box(req.lo, req.hi, req.velocity)
+        except (RequestError, ValueError) as exc:
+            return self._result(FLUID_ADD, action, "fluid", False, str(exc))
+        if added == 0:
+            return self._result(FLUID_ADD, action, "fluid", True, "box too small for the lattice: 0 particles added")
+        return self._result(FLUID_ADD, action, "fluid", True, f"added {added} particles")
+
+    # -- stepping ---------------------------------------------------------------------------------
+    def step(self) -> FrameStats:
+        """One output frame (raises SimulationDiverged like World.step_frame)."""
+        stats = self.world.step_frame()
+        self.frame_index += 1
+        self.last_stats = stats
+        return stats
+
+    # -- state ------------------------------------------------------------------------------------
+    def body_count(self) -> int:
+        return len(self.world.body_names()) if self.bodies else 0
+
+    def frame_info(self) -> dict:
+        if self.bodies and hasattr(self.world, "last_frame_info"):
+            try:
+                return dict(self.world.last_frame_info() or {})
+            except Exception:  # diagnostics only
+                return {}
+        return {}
+
+
+# -- outputs ---------------------------------------------------------------------------------------
+OUTPUT_KEYS = ("cloud", "rigid", "poses", "markers", "clock")
+
+
+@dataclass
+class OutputSettings:
+    cloud_rate: float = 30.0  # [Hz] of simulated time; 0 = off
+    poses_rate: float = 60.0
+    rigid_points: bool = False
+    cloud_decimation: int = 1
+    publish_clock: bool = False
+
+
+def period_frames(rate_hz: float, frame_dt: float) -> int:
+    """Frames between two publications at ``rate_hz`` (simulated time); 0 = never."""
+    if rate_hz <= 0:
+        return 0
+    return max(1, int(round(1.0 / (rate_hz * frame_dt))))
+
+
+def due_outputs(settings: OutputSettings, frame_index: int, frame_dt: float) -> list[str]:
+    """Which outputs are due after frame ``frame_index`` (a pure function of the frame: reproducible)."""
+    due = []
+    k = period_frames(settings.cloud_rate, frame_dt)
+    if k and frame_index % k == 0:
+        due.append("cloud")
+        if settings.rigid_points:
+            due.append("rigid")
+    k = period_frames(settings.poses_rate, frame_dt)
+    if k and frame_index % k == 0:
+        due += ["poses", "markers"]
+    if settings.publish_clock:
+        due.append("clock")
+    return due
+
+
+def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
+    """The messages for ``keys`` from the runner's current state; NonFiniteError if any value is not finite.
+
+    Checks every array before building anything, so a bad frame publishes nothing.
+    """
+    w, stamp, fid = runner.world, runner.stamp_ns, runner.frame_id
+    out = {}
+    keys = list(keys)
+    if "cloud" in keys:
+        pos, rho, vel = w.positions(), w.densities(), w.velocities()
+        convert.check_finite("fluid state", pos, rho, vel)
+    if any(k in keys for k in ("poses", "markers", "rigid")) and runner.bodies:
+        names, bpos, bquat = w.body_poses()
+        convert.check_finite("body poses", bpos, bquat)
+    if "cloud" in keys:
+        out["cloud"] = convert.fluid_cloud(stamp, fid, pos, rho, vel, settings.cloud_decimation)
+    if "rigid" in keys:
+        centers = w.rigid_sphere_positions() if runner.bodies and hasattr(w, "rigid_sphere_positions") \
+            else np.zeros((0, 3), np.float32)
+        out["rigid"] = convert.rigid_cloud(stamp, fid, centers)
+    if "poses" in keys:
+        out["poses"] = convert.pose_array(stamp, fid, bpos, bquat) if runner.bodies \
+            else convert.pose_array(stamp, fid, np.zeros((0, 3)), np.zeros((0, 4)))
+    if "markers" in keys:
+        specs = w.body_specs() if runner.bodies else []
+        out["markers"] = convert.body_markers(stamp, fid, specs, bpos if runner.bodies else np.zeros((0, 3)),
+                                              bquat if runner.bodies else np.zeros((0, 4)))
+    if "clock" in keys:
+        out["clock"] = convert.clock(stamp)
+    return out
+
+
+@dataclass
+class RateMeter:
+    """Steps/s and real-time factor over the last status period (wall time)."""
+
+    t0: float = field(default_factory=time.perf_counter)
+    frames: int = 0
+    substeps: int = 0
+    sim_s: float = 0.0
+    busy_s: float = 0.0
+
+    def add(self, stats: FrameStats, frame_dt: float) -> None:
+        self.frames += 1
+        self.substeps += stats.substeps
+        self.sim_s += frame_dt
+        self.busy_s += stats.wall_s
+
+    def take(self) -> dict:
+        now = time.perf_counter()
+        wall = max(now - self.t0, 1e-9)
+        out = {"steps_per_s": self.substeps / wall, "frames_per_s": self.frames / wall,
+               "real_time_factor": self.sim_s / wall,
+               "compute_steps_per_s": self.substeps / self.busy_s if self.busy_s > 0 else 0.0}
+        self.t0, self.frames, self.substeps, self.sim_s, self.busy_s = now, 0, 0, 0.0, 0.0
+        return out
+
+
+def sim_status(runner: SimRunner, rates: dict, level: str, message: str, extra: dict | None = None):
+    """The 'hetfluid: simulation' DiagnosticStatus: rates, counts, dt, broad-phase time."""
+    w, s = runner.world, runner.last_stats
+    info = runner.frame_info()
+    values = {
+        "frame": runner.frame_index, "sim_time_s": runner.sim_time, "world_time_s": w.time,
+        **{k: v for k, v in rates.items()},
+        "fluid_particles": w.state.count, "bodies": runner.body_count(),
+        "active_bodies": info.get("active_bodies", 0),
+        "broad_phase_ms": float(info.get("broad_phase_ms", 0.0)),
+        "dt_s": float(s.dt) if s else 0.0, "substeps_per_frame": s.substeps if s else 0,
+        "dt_retries": s.retries if s else 0, "max_speed_m_s": float(s.max_speed) if s else 0.0,
+        "device": str(w.model.device), "rigid_bodies_available": runner.bodies,
+    }
+    values.update(extra or {})
+    return convert.diagnostic_status("hetfluid: simulation", level, message, values, hardware_id=str(w.model.device))
+

@@ -1,0 +1,130 @@
+"""Two-way fluid <-> body coupling kernels (``SolverConfig.coupling``).
+
+'boundary' (default): each body carries boundary samples at the fluid spacing (a lattice shell
+one kernel radius deep, psi = the fluid particle mass, the convention of the static lattice
+walls). They enter the fluid density like static Akinci samples and push on the fluid with the
+static wall's pairwise terms (Akinci's single p_i/rho_i^2 pressure term, viscosity, the
+short-range wall contact spring) evaluated with the velocity relative to the moving sample.
+The force on a sample is gathered from the sample's side with the same pair function, so each
+pair is exactly equal and opposite.
+
+'dem': the paper's coupling: fluid particles (radius dx/2) and body spheres push each other
+with the DEM spring-dashpot of :mod:`.contact`; the stiffness per unit reduced mass is the wall
+contact spring's (omega = 0.7 c0 / h, stable at the CFL substep) and the damping follows the
+body's restitution. Bodies then take no part in the fluid density.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .boundary import wall_contact_accel
+from .contact import dem_pair_force
+from .fluid import equation_of_state
+from .kernels import poly6, spiky_grad, viscosity_laplacian
+
+
+@wp.func
+def moving_boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float, v_rel: wp.vec3,
+                               psi_b: float, mass: float, mu: float, h: float, grad_correction: float,
+                               contact_range: float, contact_k: float, contact_c: float):
+    """Force [N] on fluid particle i from a moving boundary sample b; r = x_i - x_b, v_rel = v_i - v_b."""
+    if dist >= h or dist <= 0.0:
+        return wp.vec3(0.0)
+    inv_r2 = 1.0 / (rho_i * rho_i)
+    f = -(grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
+    f -= (mass * mu * psi_b * inv_r2 * viscosity_laplacian(dist, h)) * v_rel
+    f += mass * wall_contact_accel(r, dist, v_rel, contact_range, contact_k, contact_c)
+    return f
+
+
+@wp.kernel
+def add_sample_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), sample_grid: wp.uint64,
+                       sample_x: wp.array(dtype=wp.vec3), sample_psi: wp.array(dtype=float), h: float,
+                       rho0: float, eos: int, stiffness: float, gamma: float,
+                       rho: wp.array(dtype=float), p: wp.array(dtype=float)):
+    """Add moving samples to each fluid density [kg/m^3] and redo the pressure [Pa]."""
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(fluid_grid, tid)
+    xi = x[i]
+    extra = float(0.0)
+    q = wp.hash_grid_query(sample_grid, xi, h)
+    b = int(0)
+    while wp.hash_grid_query_next(q, b):
+        extra += sample_psi[b] * poly6(wp.length_sq(xi - sample_x[b]), h)
+    if extra > 0.0:
+        r = rho[i] + extra
+        rho[i] = r
+        p[i] = equation_of_state(r, rho0, eos, stiffness, gamma)
+
+
+@wp.kernel
+def add_sample_accel(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                     rho: wp.array(dtype=float), p: wp.array(dtype=float), sample_grid: wp.uint64,
+                     sample_x: wp.array(dtype=wp.vec3), sample_v: wp.array(dtype=wp.vec3),
+                     sample_psi: wp.array(dtype=float), mass: float, mu: float, h: float,
+                     grad_correction: float, contact_range: float, contact_k: float, contact_c: float,
+                     a: wp.array(dtype=wp.vec3)):
+    """Add the moving samples' push [m/s^2] to each fluid acceleration."""
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(fluid_grid, tid)
+    xi = x[i]
+    vi = v[i]
+    f = wp.vec3(0.0)
+    q = wp.hash_grid_query(sample_grid, xi, h)
+    b = int(0)
+    while wp.hash_grid_query_next(q, b):
+        r = xi - sample_x[b]
+        f += moving_boundary_pair_force(r, wp.length(r), rho[i], p[i], vi - sample_v[b], sample_psi[b], mass,
+                                        mu, h, grad_correction, contact_range, contact_k, contact_c)
+    a[i] = a[i] + f / mass
+
+
+@wp.kernel
+def compute_sample_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                          rho: wp.array(dtype=float), p: wp.array(dtype=float),
+                          sample_x: wp.array(dtype=wp.vec3), sample_v: wp.array(dtype=wp.vec3),
+                          sample_psi: wp.array(dtype=float), mass: float, mu: float, h: float,
+                          grad_correction: float, contact_range: float, contact_k: float, contact_c: float,
+                          force: wp.array(dtype=wp.vec3)):
+    """Force [N] on each moving sample: minus the sum of its pair forces on the fluid."""
+    s = wp.tid()
+    xs = sample_x[s]
+    vs = sample_v[s]
+    f = wp.vec3(0.0)
+    q = wp.hash_grid_query(fluid_grid, xs, h)
+    i = int(0)
+    while wp.hash_grid_query_next(q, i):
+        r = x[i] - xs
+        f -= moving_boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i] - vs, sample_psi[s], mass,
+                                        mu, h, grad_correction, contact_range, contact_k, contact_c)
+    force[s] = f
+
+
+@wp.kernel
+def add_dem_fluid_accel(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                        rigid_grid: wp.uint64, sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3),
+                        sphere_body: wp.array(dtype=int), sphere_w: wp.array(dtype=wp.vec3),
+                        body_radius: wp.array(dtype=float), body_sphere_mass: wp.array(dtype=float),
+                        body_restitution: wp.array(dtype=float), rigid_reach: float, fluid_radius: float,
+                        fluid_mass: float, fluid_omega2: float, a: wp.array(dtype=wp.vec3)):
+    """'dem' coupling, fluid side: add the body spheres' spring-dashpot push [m/s^2]."""
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(fluid_grid, tid)
+    xi = x[i]
+    vi = v[i]
+    zero = wp.vec3(0.0)
+    f = wp.vec3(0.0)
+    q = wp.hash_grid_query(rigid_grid, xi, fluid_radius + rigid_reach)
+    s = int(0)
+    while wp.hash_grid_query_next(q, s):
+        b = sphere_body[s]
+        rs = body_radius[b]
+        d = xi - sx[s]
+        dist = wp.length(d)
+        if dist < fluid_radius + rs:
+            ms = body_sphere_mass[b]
+            m_eff = ms * fluid_mass / (ms + fluid_mass)
+            f += dem_pair_force(d, dist, fluid_radius, rs, vi, zero, sv[s], sphere_w[s], m_eff,
+                                m_eff * fluid_omega2, body_restitution[b], 0.0)
+    a[i] = a[i] + f / fluid_mass

@@ -1,0 +1,203 @@
+"""Request parsing (ros/marker_parsing.py) and frame-boundary semantics (ros/runner.py), no ROS graph."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
+from std_msgs.msg import Empty, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from hetfluid_ros.ros import marker_parsing as mp
+from hetfluid_ros.ros import parameters as P
+from hetfluid_ros.ros.runner import (FLUID_ADD, RESET, SPAWN, OutputSettings, SimRunner, build_outputs, build_world,
+                                     due_outputs, period_frames)
+from hetfluid_ros.sim.scenes import load_scene
+
+TEAPOT = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "teapot_newell_original.obj"
+TINY_SCENE = """
+name: tiny
+parameters: {spacing: 0.03, viscosity: 0.5}
+fluid:
+  - box: {lo: [0.0, 0.0, 0.0], hi: [0.12, 0.12, 0.12]}
+static:
+  - tank: {name: tank, lo: [0.0, 0.0, 0.0], hi: [0.4, 0.3, 0.4], open_top: true}
+"""
+
+
+def marker(type_=Marker.CUBE, action=Marker.ADD, ns="t", id_=1, pos=(0.2, 0.15, 0.3), quat=(0, 0, 0, 1),
+           scale=(0.06, 0.06, 0.06), text="", frame="world", mesh=""):
+    return Marker(header=Header(frame_id=frame), ns=ns, id=id_, type=type_, action=action,
+                  pose=Pose(position=Point(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
+                            orientation=Quaternion(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]),
+                                                   w=float(quat[3]))),
+                  scale=Vector3(x=float(scale[0]), y=float(scale[1]), z=float(scale[2])), text=text,
+                  mesh_resource=mesh)
+
+
+# -- parsing --------------------------------------------------------------------------------------
+def test_primitives_become_body_specs():
+    box = mp.parse_spawn_marker(marker(scale=(0.1, 0.2, 0.3), text="density=800, static=true vx=1.5 wz=-2"), "world")
+    assert box.action == "add" and box.name == "t/1"
+    s = box.spec
+    assert (s.shape, s.size, s.density, s.static) == ("box", (0.1, 0.2, 0.3), 800.0, True)
+    assert s.linear_velocity == (1.5, 0.0, 0.0) and s.angular_velocity == (0.0, 0.0, -2.0)
+    assert s.position == (0.2, 0.15, 0.3)
+    ball = mp.parse_spawn_marker(marker(Marker.SPHERE, scale=(0.1, 0.1, 0.1), text="friction=0.2;restitution=0.9"),
+                                 "world").spec
+    assert (ball.shape, ball.size, ball.friction, ball.restitution) == ("sphere", (0.05,), 0.2, 0.9)
+    can = mp.parse_spawn_marker(marker(Marker.CYLINDER, scale=(0.1, 0.1, 0.3), quat=(0, 0, 0, 1.25)), "/world").spec
+    assert (can.shape, can.size) == ("cylinder", (0.05, 0.3))
+    assert can.orientation == (0.0, 0.0, 0.0, 1.0)  # normalised
+
+
+def test_mesh_uris(tmp_path):
+    req = mp.parse_spawn_marker(marker(Marker.MESH_RESOURCE, mesh="file://" + str(TEAPOT), scale=(0.02,) * 3), "world")
+    assert req.spec.shape == "mesh" and req.spec.mesh_path == str(TEAPOT) and req.spec.size == (0.02, 0.02, 0.02)
+    # package:// of this package resolves in a source checkout (or an install) to the package share folder
+    path = mp.resolve_mesh_uri("package://hetfluid_ros/package.xml")
+    assert Path(path).name == "package.xml"
+    with pytest.raises(mp.RequestError, match="only file:// and package://"):
+        mp.resolve_mesh_uri("http://example.com/x.obj")
+
+
+def test_delete_actions():
+    assert mp.parse_spawn_marker(marker(action=Marker.DELETE, ns="a", id_=4, frame="elsewhere"), "world") \
+        == mp.SpawnRequest("delete", "a/4")
+    assert mp.parse_spawn_marker(marker(action=Marker.DELETEALL), "world").action == "delete_all"
+
+
+BAD_MARKERS = {
+    "nan position": (dict(pos=(0.1, math.nan, 0.1)), "position must be finite"),
+    "inf orientation": (dict(quat=(0, 0, math.inf, 1)), "orientation must be finite"),
+    "zero quaternion": (dict(quat=(0, 0, 0, 0)), "quaternion norm"),
+    "zero scale": (dict(scale=(0.1, 0.0, 0.1)), "scale must be positive"),
+    "negative scale": (dict(scale=(0.1, 0.1, -0.1)), "scale must be positive"),
+    "nan scale": (dict(scale=(math.nan, 0.1, 0.1)), "scale must be finite"),
+    "unknown type": (dict(type_=Marker.ARROW), "type ARROW"),
+    "unknown type number": (dict(type_=99), "type 99"),
+    "wrong frame": (dict(frame="base_link"), "not the world frame"),
+    "empty frame": (dict(frame=""), "not the world frame"),
+    "missing mesh": (dict(type_=Marker.MESH_RESOURCE, mesh="file:///nonexistent/nothing.obj"), "no such file"),
+    "empty mesh uri": (dict(type_=Marker.MESH_RESOURCE), "mesh_resource: empty"),
+    "text without =": (dict(text="density 800"), "is not key=value"),
+    "unknown text key": (dict(text="mass=3"), "unknown key 'mass'"),
+    "text not a number": (dict(text="density=heavy"), "is not a number"),
+    "text nan": (dict(text="vx=nan"), "must be finite"),
+    "text twice": (dict(text="vx=1 vx=2"), "given twice"),
+    "bad static": (dict(text="static=maybe"), "expected true or false"),
+    "density out of range": (dict(text="density=-5"), "density"),
+    "non-uniform sphere": (dict(type_=Marker.SPHERE, scale=(0.1, 0.2, 0.1)), "must be equal"),
+    "oval cylinder": (dict(type_=Marker.CYLINDER, scale=(0.1, 0.2, 0.1)), "must be equal"),
+    "bad action": (dict(action=1), "action 1"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_MARKERS))
+def test_bad_spawn_markers_are_rejected_with_a_reason(case):
+    kwargs, reason = BAD_MARKERS[case]
+    with pytest.raises(mp.RequestError, match=reason.replace("(", r"\(")):
+        mp.parse_spawn_marker(marker(**kwargs), "world")
+
+
+def test_fluid_markers():
+    req = mp.parse_fluid_marker(marker(pos=(0.2, 0.1, 0.3), scale=(0.1, 0.2, 0.1), text="vz=-1"), "world")
+    np.testing.assert_allclose(req.lo, (0.15, 0.0, 0.25))
+    np.testing.assert_allclose(req.hi, (0.25, 0.2, 0.35))
+    assert req.velocity == (0.0, 0.0, -1.0)
+    for kwargs, reason in [(dict(type_=Marker.SPHERE), "must be a CUBE"), (dict(quat=(0, 0, 0.7071, 0.7071)),
+                           "identity"), (dict(action=Marker.DELETE), "can only be added"),
+                           (dict(frame="map"), "world frame"), (dict(text="density=3"), "unknown key")]:
+        with pytest.raises(mp.RequestError, match=reason):
+            mp.parse_fluid_marker(marker(**kwargs), "world")
+
+
+# -- parameters -------------------------------------------------------------------------------------
+def test_parameter_table_and_validation():
+    scene = load_scene("demo")
+    defs = {d.name: d for d in (*P.NODE_PARAMS, *P.solver_defs(scene.config))}
+    assert defs["solver.spacing"].default == scene.config.spacing and defs["solver.spacing"].read_only
+    desc = P.descriptor(defs["solver.viscosity"])
+    assert desc.floating_point_range[0].from_value == 0.0 and "Pa s" in desc.description
+    assert P.descriptor(defs["publish.cloud_decimation"]).integer_range[0].from_value == 1
+    assert P.validate(defs["real_time_factor"], -1.0) is not None
+    assert P.validate(defs["real_time_factor"], 0.0) is None
+    assert "one of" in P.validate(defs["solver.eos"], "ideal_gas")
+    assert P.validate(defs["device"], "cuda:1") is None and P.validate(defs["device"], "gpu") is not None
+    assert P.validate(defs["publish.cloud_decimation"], 2.5) is not None
+    assert P.validate(defs["solver.gravity"], [0.0, 0.0]) is not None
+
+
+# -- the runner -------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scene") / "tiny.yaml"
+    path.write_text(TINY_SCENE)
+    return load_scene(str(path))
+
+
+def test_fluid_add_and_reset_at_frame_boundaries(scene):
+    runner = SimRunner(build_world(scene, "cpu"), "world")
+    n0 = runner.world.state.count
+    runner.step()
+    [r] = runner.apply(FLUID_ADD, marker(pos=(0.3, 0.15, 0.2), scale=(0.06, 0.06, 0.06)))
+    assert r.accepted and r.frame == 1 and runner.world.state.count > n0
+    [bad] = runner.apply(FLUID_ADD, marker(type_=Marker.SPHERE))
+    assert not bad.accepted and "CUBE" in bad.reason
+    runner.step()
+    [r] = runner.apply(RESET, Empty())
+    assert r.accepted and runner.world.state.count == n0 and runner.frame_index == 2  # timeline goes on
+    assert runner.request_stamp_ns(0) // runner.frame_dt_ns == 2
+
+
+def test_output_schedule_is_a_function_of_the_frame():
+    s = OutputSettings(cloud_rate=30.0, poses_rate=60.0, publish_clock=True)
+    assert period_frames(30.0, 1 / 60) == 2 and period_frames(0.0, 1 / 60) == 0 and period_frames(500, 1 / 60) == 1
+    assert due_outputs(s, 4, 1 / 60) == ["cloud", "poses", "markers", "clock"]
+    assert due_outputs(s, 5, 1 / 60) == ["poses", "markers", "clock"]
+    assert due_outputs(OutputSettings(cloud_rate=0, poses_rate=0), 4, 1 / 60) == []
+
+
+def test_outputs_skip_a_non_finite_frame(scene):
+    from hetfluid_ros.io.convert import NonFiniteError
+
+    runner = SimRunner(build_world(scene, "cpu"), "world")
+    out = build_outputs(runner, ["cloud", "poses", "markers"], OutputSettings())
+    assert out["cloud"].width == runner.world.state.count
+    x = runner.world.positions()
+    x[0, 2] = np.nan
+    runner.world._replace_state(x, runner.world.velocities())
+    with pytest.raises(NonFiniteError):
+        build_outputs(runner, ["cloud"], OutputSettings())
+
+
+def _bodies_or_skip(runner):
+    if not runner.bodies:
+        pytest.skip("World has no rigid-body API in this tree yet")
+
+
+def test_spawn_requests_through_the_runner(scene):
+    runner = SimRunner(build_world(scene, "cpu", max_spheres_per_body=2000), "world")
+    _bodies_or_skip(runner)
+    ok = runner.apply(SPAWN, MarkerArray(markers=[marker(ns="box", id_=1), marker(Marker.SPHERE, ns="ball", id_=2,
+                                                                                   pos=(0.3, 0.15, 0.3))]))
+    assert [r.accepted for r in ok] == [True, True], [r.reason for r in ok]
+    assert runner.world.body_names() == ["box/1", "ball/2"]
+    garbage = Path(scene.source).parent / "garbage.obj"
+    garbage.write_bytes(b"\x00\xff not a mesh \x13" * 50)
+    bad = runner.apply(SPAWN, MarkerArray(markers=[
+        marker(Marker.MESH_RESOURCE, ns="bad", id_=1, mesh="file://" + str(garbage)),
+        marker(ns="bad", id_=2, scale=(0.3, 0.3, 0.3), text="sphere_radius=0.001"),
+        marker(ns="bad", id_=3, pos=(math.nan, 0, 0)),
+        marker(action=Marker.DELETE, ns="nobody", id_=9)]))
+    assert [r.accepted for r in bad] == [False] * 4
+    assert "max" in bad[1].reason or "spheres" in bad[1].reason
+    assert runner.world.body_names() == ["box/1", "ball/2"]
+    runner.step()
+    [r] = runner.apply(SPAWN, MarkerArray(markers=[marker(action=Marker.DELETE, ns="box", id_=1)]))
+    assert r.accepted and runner.world.body_names() == ["ball/2"]
+    out = build_outputs(runner, ["poses", "markers"], OutputSettings())
+    assert len(out["poses"].poses) == 1 and [m.ns for m in out["markers"].markers[1:]] == ["ball"]
+    [r] = runner.apply(SPAWN, MarkerArray(markers=[marker(action=Marker.DELETEALL)]))
+    assert r.accepted and runner.world.body_names() == []
