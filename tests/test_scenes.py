@@ -13,8 +13,10 @@ MINIMAL = {"fluid": [{"box": {"lo": [0, 0, 0], "hi": [0.1, 0.1, 0.1]}}],
 
 @pytest.mark.parametrize("name", BUILTIN_SCENES)
 def test_builtin_scenes_build(name):
-    model = load_scene(name, {"spacing": 0.03}).finalize("cpu")
-    assert model.fluid_count > 0 and model.boundary_count > 0
+    scene = load_scene(name, {"spacing": 0.03})
+    model = scene.finalize("cpu")
+    assert (model.fluid_count > 0) == bool(scene.fluid)
+    assert model.boundary_count > 0 or not scene.static
 
 
 def test_yaml_file_round_trip(tmp_path):

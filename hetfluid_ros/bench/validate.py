@@ -28,7 +28,7 @@ def run_column(device: str, quick: bool, eos: str = "tait", settle_time: float |
     """Settle the hydrostatic column and return the world plus the geometry used to measure it."""
     overrides = {"spacing": 0.01 if quick else 0.00667, "eos": eos}
     if eos == "mueller":
-        overrides["mueller_stiffness"] = 10.0
+        overrides["mueller_stiffness"] = 100.0  # softer k leaks through the walls (measured)
     scene = load_scene("hydrostatic", overrides)
     world = World(scene.finalize(device))
     duration = settle_time or scene.duration

@@ -113,7 +113,7 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
     with tempfile.TemporaryDirectory() as tmp:
         scene = _scene_for(meta, setup["overrides"], tmp)
     dev = resolve_device(device or meta["device"])
-    world = build_world(scene, dev, params.get("max_spheres_per_body"), params.get("broad_phase", True))
+    world = build_world(scene, dev, params.get("max_spheres_per_body"))
     runner = SimRunner(world, meta.get("frame_id", "world"))
     if "frame_dt_ns" in meta and int(meta["frame_dt_ns"]) != runner.frame_dt_ns:
         raise ValueError(f"frame_dt_ns {runner.frame_dt_ns} differs from the recording's {meta['frame_dt_ns']}")

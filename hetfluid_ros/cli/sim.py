@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a solver parameter, e.g. --set spacing=0.01 (repeatable)")
     p.add_argument("--json", help="write a run summary to this file")
+    p.add_argument("--mcap", help="record clouds, body poses and markers to this MCAP file (the node's layout)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
@@ -49,6 +50,11 @@ def main(argv=None) -> int:
         print(f"hetfluid-sim: error: {exc}", file=sys.stderr)
         return 2
     world = World(model)
+    recording = None
+    if args.mcap:
+        from ..ros.recording import OfflineRecording
+
+        recording = OfflineRecording(args.mcap, args.scene, scene, device, world, parse_overrides(args.set))
     frame_dt = model.config.frame_dt
     frames = args.steps if args.steps is not None else max(1, round((args.duration or scene.duration) / frame_dt))
     print(f"scene {scene.name}: {model.fluid_count} fluid + {model.boundary_count} boundary particles "
@@ -57,6 +63,8 @@ def main(argv=None) -> int:
     try:
         for k in range(frames):
             stats = world.step_frame()
+            if recording is not None:
+                recording.after_frame(stats)
             if not args.quiet and (k % 10 == 0 or k == frames - 1):
                 elapsed = time.perf_counter() - t0
                 print(f"\r  frame {k + 1}/{frames}  t={stats.time:.3f}s  dt={stats.dt:.2e}s  "
@@ -65,6 +73,9 @@ def main(argv=None) -> int:
     except SimulationDiverged as exc:
         print(f"\nhetfluid-sim: error: {exc}", file=sys.stderr)
         return 3
+    finally:
+        if recording is not None:
+            recording.close()
     wall = time.perf_counter() - t0
     summary = {
         "scene": scene.name, "device": str(device), "fluid_particles": model.fluid_count,

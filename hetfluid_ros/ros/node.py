@@ -75,7 +75,7 @@ class HetfluidNode(Node):
         self.device = resolve_device(values["device"])
         self.frame_id = values["frame_id"].lstrip("/")
         self.get_logger().info(f"building scene {self.scene.name!r} on {self.device} (first use compiles kernels)")
-        world = build_world(self.scene, self.device, values["max_spheres_per_body"], values["broad_phase"])
+        world = build_world(self.scene, self.device, values["max_spheres_per_body"])
         self.runner = SimRunner(world, self.frame_id)
         self.settings = self._output_settings(values)
         self.real_time_factor = float(values["real_time_factor"])
@@ -304,9 +304,11 @@ class HetfluidNode(Node):
                 self.error = None
             if self.recorder is not None:
                 self.recorder.request(cmd.kind, cmd.msg, stamp)
-            for r in cmd.results:
-                log = self.get_logger().info if r.accepted else self.get_logger().warning
-                log(f"{r.kind} {r.action} {r.target}: {'accepted' if r.accepted else 'rejected'}: {r.reason}")
+            for r in cmd.results:  # rclpy: one severity per call site
+                if r.accepted:
+                    self.get_logger().info(f"{r.kind} {r.action} {r.target}: accepted: {r.reason}")
+                else:
+                    self.get_logger().warning(f"{r.kind} {r.action} {r.target}: rejected: {r.reason}")
             self._emit("status", convert.diagnostic_array(runner.stamp_ns, [r.status(runner.stamp_ns)
                                                                              for r in cmd.results]))
             if cmd.done is not None:

@@ -22,6 +22,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from ..sim.config import parameter_table
 
 SOLVER_PREFIX = "solver."
+SOLVER_TOP_LEVEL = ("broad_phase",)
+"""Solver fields declared without the prefix (``broad_phase``, not ``solver.broad_phase``)."""
 DEVICE_PATTERN = re.compile(r"^(auto|cpu|cuda(:\d+)?)$")
 
 
@@ -57,8 +59,6 @@ NODE_PARAMS = (
              "s", 0.0, 1e9, read_only=True),
     ParamDef("mcap.path", "", "record every output and every applied input to this MCAP file (empty = off; "
              "an existing file is refused)", read_only=True),
-    ParamDef("broad_phase", True, "CPU broad phase: bodies that touch nothing skip the GPU narrow phase",
-             read_only=True),
     ParamDef("max_spheres_per_body", 20000, "largest sphere count one body may be discretised into "
              "(a spawn needing more is rejected)", "", 1, 10_000_000, read_only=True),
     ParamDef("start_paused", False, "start paused (use ~/pause or ~/step)", read_only=True),
@@ -74,7 +74,8 @@ def solver_defs(scene_config) -> list[ParamDef]:
         desc = row["description"] + unit
         if row["choices"]:
             desc += f" (one of: {', '.join(row['choices'])})"
-        out.append(ParamDef(SOLVER_PREFIX + row["name"], list(value) if isinstance(value, tuple) else value,
+        name = row["name"] if row["name"] in SOLVER_TOP_LEVEL else SOLVER_PREFIX + row["name"]
+        out.append(ParamDef(name, list(value) if isinstance(value, tuple) else value,
                             desc, row["unit"], row["min"], row["max"], True, row["choices"]))
     return out
 
@@ -138,11 +139,13 @@ def validate(d: ParamDef, value: Any) -> str | None:
 
 
 def solver_overrides(values: dict[str, Any]) -> dict[str, Any]:
-    """{'solver.spacing': 0.02, ...} -> {'spacing': 0.02, ...} (tuples for vectors)."""
+    """{'solver.spacing': 0.02, 'broad_phase': 'gpu_all', ...} -> {'spacing': 0.02, 'broad_phase': 'gpu_all', ...}."""
     out = {}
     for name, value in values.items():
-        if name.startswith(SOLVER_PREFIX):
-            out[name[len(SOLVER_PREFIX):]] = list(value) if isinstance(value, (list, tuple)) else value
+        key = name[len(SOLVER_PREFIX):] if name.startswith(SOLVER_PREFIX) else name if name in SOLVER_TOP_LEVEL \
+            else None
+        if key is not None:
+            out[key] = list(value) if isinstance(value, (list, tuple)) or type(value).__name__ == "array" else value
     return out
 
 

@@ -100,3 +100,47 @@ class SessionRecorder:
                 self.recorder.add_metadata(SUMMARY_NAME, {k: str(v) for k, v in summary.items()})
         finally:
             self.recorder.close()
+
+
+class OfflineRecording:
+    """Records an offline run (``hetfluid-sim --mcap``) in the node's layout, so that replay, render and
+    resimulation treat it like a node recording (no requests; outputs at the node's default rates)."""
+
+    def __init__(self, path: str, scene_arg: str, scene, device: str, world, overrides: dict):
+        from . import parameters as P
+        from .runner import OutputSettings, SimRunner
+
+        self.runner = SimRunner(world, "world")
+        self.settings = OutputSettings()
+        params = {d.name: d.default for d in P.NODE_PARAMS}
+        params.update({d.name: d.default for d in P.solver_defs(scene.config)})
+        params.update({"scene": scene_arg, "device": str(device), "real_time_factor": 0.0, "mcap.path": str(path),
+                       "max_spheres_per_body": getattr(world, "max_spheres_per_body", None),
+                       "publish.cloud_rate": self.settings.cloud_rate, "publish.poses_rate": self.settings.poses_rate})
+        topics = default_topics()
+        self.recorder = SessionRecorder(path, topics, {
+            "scene": scene_arg, "scene_source": scene.source, "scene_yaml": scene_yaml_text(scene_arg),
+            "device": str(device), "frame_id": "world", "frame_dt_ns": str(self.runner.frame_dt_ns),
+            "parameters": {k: P.jsonable(v) for k, v in params.items()},
+            "solver_overrides": {k: P.jsonable(v) for k, v in overrides.items()},
+            "bodies_available": self.runner.bodies, "node": "hetfluid-sim"},
+            outputs=("cloud", "rigid", "poses", "markers", "status"), requests=())
+        self._record(["poses", "markers", "cloud"])
+
+    def _record(self, keys) -> None:
+        from .runner import build_outputs
+
+        for key, msg in build_outputs(self.runner, keys, self.settings).items():
+            self.recorder.output(key, msg, self.runner.stamp_ns)
+
+    def after_frame(self, stats) -> None:
+        """Record the outputs due after the frame World.step_frame() just finished."""
+        from .runner import due_outputs
+
+        self.runner.frame_index += 1
+        self.runner.last_stats = stats
+        self._record(due_outputs(self.settings, self.runner.frame_index, self.runner.frame_dt))
+
+    def close(self) -> None:
+        self.recorder.close({"frames": self.runner.frame_index, "sim_time_s": self.runner.sim_time,
+                             "requests_recorded": 0, "error": ""})

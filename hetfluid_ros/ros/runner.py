@@ -59,23 +59,13 @@ class RequestResult:
             "sim_time": self.sim_time})
 
 
-def build_world(scene: Scene, device: str, max_spheres_per_body: int | None = None,
-                broad_phase: bool = True) -> World:
-    """The World for a scene, with the node's rigid-body settings where this World supports them."""
+def build_world(scene: Scene, device: str, max_spheres_per_body: int | None = None) -> World:
+    """The World for a scene (the broad-phase mode is a solver setting of the scene's config)."""
     model = scene.finalize(device)
-    params = inspect.signature(World).parameters
     kwargs = {}
-    if "broad_phase" in params:
-        kwargs["broad_phase"] = broad_phase
-    if "max_spheres_per_body" in params and max_spheres_per_body is not None:
-        kwargs["max_spheres_per_body"] = max_spheres_per_body
-    world = World(model, **kwargs)
-    if max_spheres_per_body is not None and hasattr(world, "max_spheres_per_body"):
-        world.max_spheres_per_body = int(max_spheres_per_body)
-    if hasattr(world, "broad_phase") and not callable(getattr(world, "broad_phase")) \
-            and isinstance(getattr(world, "broad_phase"), bool):
-        world.broad_phase = bool(broad_phase)
-    return world
+    if max_spheres_per_body is not None and "max_spheres_per_body" in inspect.signature(World).parameters:
+        kwargs["max_spheres_per_body"] = int(max_spheres_per_body)
+    return World(model, **kwargs)
 
 
 class SimRunner:

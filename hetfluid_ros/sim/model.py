@@ -47,6 +47,7 @@ class ModelBuilder:
     _static_friction: list = field(default_factory=list)
     _static_lattice: list = field(default_factory=list)  # True: lattice wall (psi = m); False: Akinci
     statics: list = field(default_factory=list)
+    bodies: list = field(default_factory=list)  # rigid.BodySpec, added to the World at start
 
     # -- fluid --------------------------------------------------------------------------------
     def add_fluid_box(self, lo, hi, velocity=(0.0, 0.0, 0.0)) -> int:
@@ -110,6 +111,15 @@ class ModelBuilder:
     def _thickness(self, thickness):
         return self.config.kernel_radius if thickness is None else float(thickness)
 
+    # -- rigid bodies -------------------------------------------------------------------------
+    def add_body(self, spec) -> None:
+        """A rigid body (``rigid.BodySpec``) the World adds at construction and on reset."""
+        from .rigid.spec import BodySpec
+
+        if not isinstance(spec, BodySpec):
+            raise ValueError(f"add_body: expected a BodySpec, got {type(spec).__name__}")
+        self.bodies = [b for b in self.bodies if b.name != spec.name] + [spec]
+
     # -- finalize -----------------------------------------------------------------------------
     def finalize(self, device="cpu") -> "Model":
         return Model(self, device)
@@ -146,6 +156,7 @@ class Model:
         self.max_speed = cfg.max_speed or self.sound_speed
 
         self.statics = list(builder.statics)
+        self.initial_bodies = tuple(builder.bodies)
         pts = np.concatenate(builder._static_points) if builder._static_points else np.zeros((0, 3))
         self.boundary_positions_host = pts
         self.boundary_count = len(pts)

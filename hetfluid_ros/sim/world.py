@@ -12,6 +12,8 @@ import warp as wp
 from .boundary import compute_boundary_forces
 from .fluid import FluidSolver
 from .model import Model
+from .rigid.solver import RigidSolver
+from .rigid.spec import BodySpec
 from .state import State
 
 
@@ -31,19 +33,32 @@ class FrameStats:
 
 
 class World:
-    """Owns one model's state and solver and advances it frame by frame.
+    """Owns one model's fluid state, rigid bodies and solvers, and advances them frame by frame.
 
     The substep follows the CFL (sound speed plus flow speed), viscous and force limits,
-    evaluated from the previous frame's maxima (one small device->host copy per frame). A frame
-    that produces a non-finite value or a speed above ``model.max_speed`` is rolled back and
-    retried with half the time step; after ``max_retries`` cuts it raises SimulationDiverged.
+    evaluated from the previous frame's maxima (one small device->host copy per frame), and the
+    DEM contact limit ``dt <= t_c / contact_steps`` in frames where the broad phase finds a body
+    touching another body or static geometry. A frame that produces a non-finite value or a
+    runaway speed (fluid above ``model.max_speed``; a body non-finite or above 1000 m/s) is
+    rolled back and retried with half the time step; after ``max_retries`` cuts it raises
+    SimulationDiverged. Bodies are added and removed between frames (:meth:`add_body`).
+
+    Args:
+        model: the finalized scene; its ``initial_bodies`` are added at construction.
+        max_spheres_per_body: a body needing more spheres is refused by :meth:`add_body`.
+        broad_phase: None (``config.broad_phase``), 'heterogeneous' | 'gpu_all', or a bool
+            (True = 'heterogeneous').
     """
 
     max_retries = 8
 
-    def __init__(self, model: Model):
+    def __init__(self, model: Model, *, max_spheres_per_body: int = 20000, broad_phase=None):
         self.model = model
+        if broad_phase is not None:
+            mode = broad_phase if isinstance(broad_phase, str) else ("heterogeneous" if broad_phase else "gpu_all")
+            model.config.set("broad_phase", mode)
         self.solver = FluidSolver(model)
+        self.rigid = RigidSolver(model, max_spheres_per_body)
         self.state = model.state()
         self._snapshot = State(self.state.count, model.device)
         self.time = 0.0
@@ -52,6 +67,20 @@ class World:
         self.dt_scale = 1.0
         self._last_speed = float(np.abs(model.initial_fluid_velocities).max(initial=0.0)) * math.sqrt(3)
         self._last_accel = float(np.linalg.norm(model.config.gravity))
+        self._frame_info: dict = {}
+        for spec in getattr(model, "initial_bodies", ()):
+            self.add_body(spec)
+
+    @property
+    def max_spheres_per_body(self) -> int:
+        """Most spheres one body may have; :meth:`add_body` refuses larger bodies (ValueError)."""
+        return self.rigid.max_spheres_per_body
+
+    @max_spheres_per_body.setter
+    def max_spheres_per_body(self, value: int) -> None:
+        if isinstance(value, bool) or int(value) != value or value < 1:
+            raise ValueError(f"max_spheres_per_body must be a positive integer, got {value!r}")
+        self.rigid.max_spheres_per_body = int(value)
 
     # -- time step ----------------------------------------------------------------------------
     def stable_dt(self) -> float:
@@ -67,25 +96,34 @@ class World:
         frame_dt = frame_dt or self.model.config.frame_dt
         t0 = time.perf_counter()
         retries = 0
+        rigid = self.rigid
         while True:
             self._snapshot.copy_from(self.state)
-            dt_target = self.stable_dt()
+            body_snapshot = rigid.snapshot()
+            self._sync_boundary()
+            fluid_x = self.state.x.numpy() if (self.state.count and rigid.arrays.n) else None
+            contact_dt = rigid.begin_frame(frame_dt, fluid_x, self._last_speed)
+            dt_target = min(self.stable_dt(), contact_dt * self.dt_scale)
             substeps = max(1, math.ceil(frame_dt / dt_target - 1e-9))
             dt = frame_dt / substeps
             self.solver.reset_monitors()
             for _ in range(substeps):
-                self.solver.substep(self.state, dt)
+                self._substep(dt)
+            rigid.integrate_free(substeps, dt)  # CPU work while the GPU runs the queued substeps
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0
-            if bad == 0:
+            bad_bodies = rigid.finish_frame(frame_dt)
+            if bad == 0 and bad_bodies == 0:
                 break
             retries += 1
             self.state.copy_from(self._snapshot)
+            rigid.restore(body_snapshot)
             self.dt_scale *= 0.5
             if retries > self.max_retries:
                 raise SimulationDiverged(
                     f"frame {self.frame}: {bad} particles non-finite or faster than "
-                    f"{self.model.max_speed:.3g} m/s after {retries - 1} dt cuts (dt {dt:.3g} s); "
-                    "reduce the spacing, raise the viscosity or the sound speed")
+                    f"{self.model.max_speed:.3g} m/s and {bad_bodies} bodies non-finite or runaway "
+                    f"after {retries - 1} dt cuts (dt {dt:.3g} s); reduce the spacing, raise the viscosity "
+                    "or the sound speed, or soften contact_stiffness")
         if self.state.count:
             self._last_speed = float(self.solver.max_speed.numpy()[0])
             self._last_accel = float(self.solver.max_accel.numpy()[0])
@@ -94,8 +132,79 @@ class World:
         self.time += frame_dt
         self.frame += 1
         self.substeps_total += substeps
-        return FrameStats(self.frame, self.time, substeps, dt, retries, self._last_speed,
-                          time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        self._frame_info = dict(rigid.info, dt=dt, substeps=substeps, retries=retries, wall_ms=1e3 * wall,
+                                broad_phase=self.model.config.broad_phase, bodies=len(rigid.records))
+        return FrameStats(self.frame, self.time, substeps, dt, retries, self._last_speed, wall)
+
+    def _substep(self, dt: float) -> None:
+        rigid = self.rigid
+        rigid.pre_fluid()
+        if self.state.count:
+            self.solver.evaluate(self.state, hooks=rigid)
+        rigid.post_fluid(self.solver, self.state, dt)
+        self.solver.integrate(self.state, dt)
+
+    def _sync_boundary(self) -> None:
+        self.rigid.pack()
+        if self.solver.boundary is not self.rigid.fluid_boundary:
+            self.solver.boundary = self.rigid.fluid_boundary
+
+    # -- rigid bodies (applied between frames) ---------------------------------------------------
+    def add_body(self, spec: BodySpec) -> None:
+        """Add a body, or replace the body of the same name (it restarts from ``spec``).
+
+        Raises ValueError with the reason: not a BodySpec, a bad mesh (rigid.MeshError), or more
+        spheres than :attr:`max_spheres_per_body`.
+        """
+        self.rigid.add(spec)
+
+    def remove_body(self, name: str) -> bool:
+        """Remove a body (dynamic or static); False if there is none of that name."""
+        return self.rigid.remove(name)
+
+    def clear_bodies(self) -> int:
+        """Remove every dynamic body; returns how many were removed (static bodies stay)."""
+        return self.rigid.clear_dynamic()
+
+    def body_names(self) -> list[str]:
+        """Names of all bodies (static and dynamic) in insertion order (a replaced body keeps its place)."""
+        return list(self.rigid.records)
+
+    def body_specs(self) -> list[BodySpec]:
+        """The specs of all bodies, in :meth:`body_names` order (as added, not the current state)."""
+        return [spec for spec, _ in self.rigid.records.values()]
+
+    def body_poses(self) -> tuple[list[str], np.ndarray, np.ndarray]:
+        """(names, positions (n,3) float64 [m], quaternions (n,4) float64 xyzw).
+
+        The position is that of the body-frame origin, i.e. the point the spec's ``position``
+        named (the source mesh/primitive origin), not the centre of mass.
+        """
+        return self.rigid.origin_poses()
+
+    def body_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """(linear (n,3) [m/s] of the centre of mass, angular (n,3) [rad/s] world frame), float64."""
+        return self.rigid.velocities()
+
+    def body_centers_of_mass(self) -> np.ndarray:
+        """World centres of mass (n,3) float64 [m] in :meth:`body_names` order."""
+        names, pos, quat = self.body_poses()
+        from .rigid.bodies import rotate_np
+
+        offsets = np.array([shape.com_in_source for _, shape in self.rigid.records.values()]).reshape(-1, 3)
+        return pos + rotate_np(quat, offsets) if len(names) else np.zeros((0, 3))
+
+    def rigid_sphere_positions(self) -> np.ndarray:
+        """World centres (m,3) float32 [m] of all body spheres, bodies in :meth:`body_names` order."""
+        return self.rigid.sphere_positions()
+
+    def last_frame_info(self) -> dict:
+        """Diagnostics of the last frame: active_bodies (per substep; the broad phase runs once a
+        frame, so every substep of a frame has the same count), cpu_bodies, sleeping_bodies,
+        broad_phase_ms, active_spheres, active_samples, contact_dt [s], dt [s], substeps,
+        retries, wall_ms, broad_phase (mode), bodies."""
+        return dict(self._frame_info)
 
     # -- scene edits (applied between frames) ---------------------------------------------------
     def add_fluid_box(self, lo, hi, velocity=(0.0, 0.0, 0.0)) -> int:
@@ -116,7 +225,11 @@ class World:
         return len(pts)
 
     def reset(self) -> None:
-        """Back to the scene's initial fluid and time zero."""
+        """Back to the scene's initial fluid, its initial bodies (others removed) and time zero."""
+        for name in list(self.rigid.records):
+            self.rigid.remove(name)
+        for spec in getattr(self.model, "initial_bodies", ()):
+            self.rigid.add(spec)
         self._replace_state(self.model.initial_fluid_positions, self.model.initial_fluid_velocities)
         self.time, self.frame, self.substeps_total, self.dt_scale = 0.0, 0, 0, 1.0
 
@@ -127,8 +240,15 @@ class World:
 
     # -- diagnostics --------------------------------------------------------------------------
     def refresh_fields(self) -> None:
-        """Recompute density, pressure and accelerations for the current positions."""
-        self.solver.evaluate(self.state)
+        """Recompute density, pressure and accelerations for the current positions (with bodies)."""
+        self._sync_boundary()
+        if self.rigid.arrays.n and self.state.count:
+            self.rigid.begin_frame(self.model.config.frame_dt, self.state.x.numpy(), self._last_speed,
+                                   all_active=True)
+            self.rigid.pre_fluid()
+            self.solver.evaluate(self.state, hooks=self.rigid)
+        else:
+            self.solver.evaluate(self.state)
 
     def boundary_forces(self) -> np.ndarray:
         """Force [N] on every static boundary sample from the fluid, shape (nb, 3)."""

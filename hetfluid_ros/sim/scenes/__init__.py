@@ -18,7 +18,7 @@ import yaml
 from ..config import ConfigError, SolverConfig
 from ..model import ModelBuilder
 
-BUILTIN_SCENES = ("hydrostatic", "dam_break", "demo")
+BUILTIN_SCENES = ("hydrostatic", "dam_break", "demo", "floating_box", "bounce", "teapot_rain", "momentum", "stack")
 
 
 class SceneError(ValueError):
@@ -35,6 +35,7 @@ class Scene:
     config: SolverConfig
     fluid: list = field(default_factory=list)
     static: list = field(default_factory=list)
+    bodies: list = field(default_factory=list)  # rigid.BodySpec
     source: str = ""
     raw: dict = field(default_factory=dict)
 
@@ -54,6 +55,8 @@ class Scene:
                             friction=item["friction"])
             else:
                 b.add_mesh(item["vertices"], item["faces"], name=item["name"], friction=item["friction"])
+        for spec in self.bodies:
+            b.add_body(spec)
         return b
 
     def finalize(self, device="cpu"):
@@ -63,8 +66,9 @@ class Scene:
 def load_scene(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scene:
     """Load a built-in scene by name or a YAML file by path; ``overrides`` replace parameters."""
     if name_or_path in BUILTIN_SCENES:
-        text = resources.files(__package__).joinpath(f"{name_or_path}.yaml").read_text()
-        source, base = f"builtin:{name_or_path}", Path.cwd()
+        root = resources.files(__package__)
+        text = root.joinpath(f"{name_or_path}.yaml").read_text()
+        source, base = f"builtin:{name_or_path}", Path(str(root))
     else:
         path = Path(name_or_path)
         if not path.is_file():
@@ -83,7 +87,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
     base = base or Path.cwd()
     if not isinstance(data, dict):
         raise SceneError(f"{source}: the top level must be a mapping")
-    _only(data, {"name", "description", "duration", "parameters", "fluid", "static"}, "", source)
+    _only(data, {"name", "description", "duration", "parameters", "fluid", "static", "bodies"}, "", source)
     params = dict(_mapping(data.get("parameters", {}), "parameters", source))
     params.update(overrides or {})
     try:
@@ -100,6 +104,13 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
         scene.fluid.append(_fluid_item(item, f"fluid[{k}]", source))
     for k, item in enumerate(_sequence(data.get("static", []), "static", source)):
         scene.static.append(_static_item(item, f"static[{k}]", source, base))
+    names = set()
+    for k, item in enumerate(_sequence(data.get("bodies", []), "bodies", source)):
+        for spec in _body_items(item, f"bodies[{k}]", source, base):
+            if spec.name in names:
+                raise SceneError(f"{source}: bodies[{k}].name: duplicate body name {spec.name!r}")
+            names.add(spec.name)
+            scene.bodies.append(spec)
     return scene
 
 
@@ -152,6 +163,99 @@ def _static_item(item, where, source, base):
     else:
         out["vertices"], out["faces"] = _load_mesh(spec, where, source, base)
     return out
+
+
+BODY_KEYS = {"name", "shape", "size", "mesh", "position", "orientation", "rotation_rpy_deg", "linear_velocity",
+             "angular_velocity", "density", "static", "friction", "restitution", "sphere_radius", "grid"}
+BODY_SIZES = {"box": 3, "sphere": 1, "cylinder": 2, "mesh": 3}
+
+
+def _body_items(item, where, source, base) -> list:
+    """One ``bodies`` entry -> BodySpecs (several with ``grid: {count: [nx, ny, nz], spacing: [m, m, m]}``)."""
+    from ..rigid.spec import BodySpec
+
+    item = _mapping(item, where, source)
+    _only(item, BODY_KEYS, where, source)
+    name = str(_required(item, "name", where, source))
+    shape = _required(item, "shape", where, source)
+    if shape not in BODY_SIZES:
+        raise SceneError(f"{source}: {where}.shape: must be one of {', '.join(BODY_SIZES)}, got {shape!r}")
+    size = _required(item, "size", where, source)
+    size = [size] if isinstance(size, (int, float)) and not isinstance(size, bool) else size
+    if shape == "mesh" and isinstance(size, list) and len(size) == 1:
+        size = size * 3
+    if not isinstance(size, list) or len(size) != BODY_SIZES[shape]:
+        raise SceneError(f"{source}: {where}.size: shape {shape} needs {BODY_SIZES[shape]} number(s)")
+    size = tuple(_positive(v, f"{where}.size", source) for v in size)
+    mesh_path = None
+    if shape == "mesh":
+        mesh_path = Path(str(_required(item, "mesh", where, source)))
+        mesh_path = mesh_path if mesh_path.is_absolute() else base / mesh_path
+        if not mesh_path.is_file():
+            raise SceneError(f"{source}: {where}.mesh: no such mesh file {str(mesh_path)!r}")
+        mesh_path = str(mesh_path)
+    elif "mesh" in item:
+        raise SceneError(f"{source}: {where}.mesh: only for shape 'mesh'")
+    if "orientation" in item and "rotation_rpy_deg" in item:
+        raise SceneError(f"{source}: {where}: give orientation or rotation_rpy_deg, not both")
+    if "orientation" in item:
+        q = item["orientation"]
+        if not (isinstance(q, list) and len(q) == 4):
+            raise SceneError(f"{source}: {where}.orientation: expected a quaternion [x, y, z, w]")
+        orientation = tuple(_number(v, f"{where}.orientation", source) for v in q)
+    else:
+        rpy = np.radians(_vec(item.get("rotation_rpy_deg", [0, 0, 0]), f"{where}.rotation_rpy_deg", source))
+        orientation = _matrix_quat(_rpy_matrix(rpy))
+    static = item.get("static", False)
+    if not isinstance(static, bool):
+        raise SceneError(f"{source}: {where}.static: expected true or false, got {static!r}")
+    radius = item.get("sphere_radius")
+    fields = dict(
+        shape=shape, size=size, mesh_path=mesh_path, orientation=orientation, static=static,
+        linear_velocity=tuple(_vec(item.get("linear_velocity", [0, 0, 0]), f"{where}.linear_velocity", source)),
+        angular_velocity=tuple(_vec(item.get("angular_velocity", [0, 0, 0]), f"{where}.angular_velocity", source)),
+        density=_positive(item.get("density", 500.0), f"{where}.density", source),
+        friction=_nonneg(item.get("friction", 0.5), f"{where}.friction", source),
+        restitution=_positive(item.get("restitution", 0.5), f"{where}.restitution", source),
+        sphere_radius=None if radius is None else _positive(radius, f"{where}.sphere_radius", source))
+    position = _vec(_required(item, "position", where, source), f"{where}.position", source)
+    offsets, names = [np.zeros(3)], [name]
+    if "grid" in item:
+        grid = _mapping(item["grid"], f"{where}.grid", source)
+        _only(grid, {"count", "spacing"}, f"{where}.grid", source)
+        count = _required(grid, "count", f"{where}.grid", source)
+        if not (isinstance(count, list) and len(count) == 3 and all(isinstance(c, int) and not isinstance(c, bool)
+                                                                     and 1 <= c <= 1000 for c in count)):
+            raise SceneError(f"{source}: {where}.grid.count: expected [nx, ny, nz] of integers in 1..1000")
+        step = _vec(_required(grid, "spacing", f"{where}.grid", source), f"{where}.grid.spacing", source)
+        idx = np.stack(np.meshgrid(*[np.arange(c) for c in count], indexing="ij"), -1).reshape(-1, 3)
+        offsets = list(idx * step)
+        names = [f"{name}_{k:04d}" for k in range(len(idx))]
+    out = []
+    for nm, off in zip(names, offsets):
+        try:
+            out.append(BodySpec(name=nm, position=tuple(position + off), **fields))
+        except ValueError as exc:
+            raise SceneError(f"{source}: {where}.{exc}") from None
+    return out
+
+
+def _matrix_quat(m) -> tuple:
+    """Rotation matrix -> unit quaternion (x, y, z, w)."""
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = (0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = ((m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s)
+    return tuple(float(v) for v in q)
 
 
 def _load_mesh(spec, where, source, base):

@@ -1,0 +1,180 @@
+"""Validation cases of the rigid-body side against analytic results (reference/analytic_references.md).
+
+Each ``case_<name>(device, quick) -> dict`` returns its figures (errors are fractions) and the
+acceptance bound it is held to. ``quick`` is a coarse/short run for CI (tens of seconds on a
+2-core CPU); the default resolution is the one the acceptance figures refer to.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..sim.rigid.bodies import quat_to_matrix_np
+from ..sim.scenes import load_scene
+from ..sim.world import World
+
+G = 9.81
+
+
+def _run(world: World, duration: float, frame_dt: float | None = None, every=None) -> None:
+    frame_dt = frame_dt or world.model.config.frame_dt
+    for k in range(max(1, round(duration / frame_dt))):
+        world.step_frame(frame_dt)
+        if every is not None:
+            every(world)
+
+
+def _body(world: World, name: str) -> int:
+    return world.body_names().index(name)
+
+
+# -- Archimedes ------------------------------------------------------------------------------------
+def water_level(x: np.ndarray, spacing: float, exclude_lo, exclude_hi) -> float:
+    """Free-surface height [m]: mean over lattice columns (outside the excluded xy box) of the top
+    particle's z plus half a spacing."""
+    keep = ~np.all((x[:, :2] > exclude_lo) & (x[:, :2] < exclude_hi), axis=1)
+    x = x[keep]
+    cols = np.floor(x[:, :2] / spacing).astype(np.int64)
+    _, inv = np.unique(cols, axis=0, return_inverse=True)
+    top = np.full(inv.max() + 1, -np.inf)
+    np.maximum.at(top, inv.ravel(), x[:, 2])
+    return float(top.mean() + 0.5 * spacing)
+
+
+def floating_draft(device: str, quick: bool, coupling: str) -> dict:
+    """Settle the floating_box scene and measure the box's mean draft over the last 40 %."""
+    spacing = 0.02 if quick else 0.01
+    scene = load_scene("floating_box", {"spacing": spacing, "coupling": coupling})
+    world = World(scene.finalize(device))
+    spec = scene.bodies[0]
+    w_box, _, h_box = spec.size
+    s = spec.density / scene.config.rest_density
+    duration = 1.5 if quick else 2.5
+    frames = max(1, round(duration / scene.config.frame_dt))
+    drafts, tilts = [], []
+    k_box = _body(world, "box")
+    for f in range(frames):
+        world.step_frame()
+        if f >= 0.6 * frames:
+            names, pos, quat = world.body_poses()
+            c = pos[k_box]
+            half = 0.5 * w_box + 2.0 * world.model.h
+            level = water_level(world.positions().astype(np.float64), spacing, c[:2] - half, c[:2] + half)
+            drafts.append(level - (c[2] - 0.5 * h_box))
+            r = quat_to_matrix_np(quat[k_box:k_box + 1])[0]
+            tilts.append(math.degrees(math.acos(min(1.0, abs(r[2, 2])))))
+    draft = float(np.mean(drafts))
+    target = s * h_box
+    return {"draft": draft, "draft_target": target, "draft_error": abs(draft - target) / target,
+            "draft_std": float(np.std(drafts)), "max_tilt_deg": float(max(tilts)), "spacing": spacing,
+            "fluid_particles": world.model.fluid_count}
+
+
+def case_floating_box(device: str, quick: bool) -> dict:
+    """Box W = 2H, s = 0.5: draft vs s*H with the boundary coupling (bound 5 %) and with 'dem'."""
+    b = floating_draft(device, quick, "boundary")
+    d = floating_draft(device, quick, "dem")
+    return {"draft_error": b["draft_error"], "draft_error_dem": d["draft_error"], "draft": b["draft"],
+            "draft_dem": d["draft"], "draft_target": b["draft_target"], "draft_std": b["draft_std"],
+            "max_tilt_deg": b["max_tilt_deg"], "spacing": b["spacing"], "fluid_particles": b["fluid_particles"],
+            "bound_draft_error": 0.05, "passed": b["draft_error"] < 0.05}
+
+
+# -- DEM restitution --------------------------------------------------------------------------------
+def case_restitution(device: str, quick: bool) -> dict:
+    """One-sphere ball hits the static floor at 1 m/s without gravity: e and t_c vs the linear
+    spring-dashpot (bounds 3 % and 10 %)."""
+    v0 = 1.0
+    scene = load_scene("bounce", {"gravity": [0.0, 0.0, 0.0]})
+    ball = next(b for b in scene.bodies if b.name == "ball")
+    floor = next(b for b in scene.bodies if b.name == "floor")
+    r = ball.sphere_radius
+    contact_z = floor.position[2] + 0.5 * floor.size[2] + r  # floor sphere top + ball sphere radius
+    from dataclasses import replace
+
+    scene.bodies[scene.bodies.index(ball)] = replace(ball, position=(ball.position[0], ball.position[1],
+                                                                     contact_z + 0.002), linear_velocity=(0, 0, -v0))
+    world = World(scene.finalize(device))
+    k_ball = _body(world, "ball")
+    cfg = world.model.config
+    arrays = world.rigid.pack()
+    m = arrays.mass[arrays.index["ball"]]
+    e = ball.restitution
+    zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+    omega_d = math.sqrt(cfg.contact_stiffness / m) * math.sqrt(1 - zeta * zeta)
+    t_c = math.pi / omega_d
+    frame_dt = t_c / (200 if not quick else 100)
+    samples = []
+    for _ in range(int((0.002 / v0 + 2.0 * t_c) / frame_dt)):
+        world.step_frame(frame_dt)
+        com = world.body_centers_of_mass()[k_ball]
+        samples.append((world.time, com[2], world.body_velocities()[0][k_ball][2]))
+    t, z, vz = (np.array(c) for c in zip(*samples))
+    inside = z < contact_z
+    first, last = np.argmax(inside), len(inside) - 1 - np.argmax(inside[::-1])
+    # contact begins/ends where z crosses contact_z: interpolate between frames
+    t_in = np.interp(contact_z, [z[first], z[first - 1]], [t[first], t[first - 1]]) if first > 0 else t[first]
+    t_out = np.interp(contact_z, [z[last], z[last + 1]], [t[last], t[last + 1]])
+    v_out = float(vz[last + 1:].mean())
+    e_meas = v_out / v0
+    tc_meas = float(t_out - t_in)
+    return {"restitution_measured": e_meas, "restitution_target": e, "restitution_error": abs(e_meas - e) / e,
+            "contact_time": tc_meas, "contact_time_target": t_c, "contact_time_error": abs(tc_meas - t_c) / t_c,
+            "substeps_per_contact": t_c / world.last_frame_info()["dt"],
+            "bound_restitution_error": 0.03, "bound_contact_time_error": 0.10,
+            "passed": abs(e_meas - e) / e < 0.03 and abs(tc_meas - t_c) / t_c < 0.10}
+
+
+# -- momentum ----------------------------------------------------------------------------------------
+def total_momentum(world: World) -> np.ndarray:
+    """Fluid plus body momentum [kg m/s], float64, shape (3,)."""
+    p = world.model.particle_mass * world.velocities().astype(np.float64).sum(axis=0)
+    a = world.rigid.arrays
+    return p + (a.mass[:, None] * a.v).sum(axis=0)
+
+
+def case_momentum(device: str, quick: bool) -> dict:
+    """Zero gravity, no walls, fluid blob + bodies colliding: |P(t) - P(0)| / sum |m v| (bound 1e-5)."""
+    scene = load_scene("momentum")
+    world = World(scene.finalize(device))
+    a = world.rigid.pack()
+    scale = float(world.model.particle_mass * np.linalg.norm(world.velocities(), axis=1).sum()
+                  + (a.mass * np.linalg.norm(a.v, axis=1)).sum())
+    p0 = total_momentum(world)
+    target_steps = 600 if quick else 2000
+    drift, contacts = 0.0, 0
+    while world.substeps_total < target_steps:
+        world.step_frame()
+        info = world.last_frame_info()
+        contacts = max(contacts, info["active_bodies"])
+        drift = max(drift, float(np.linalg.norm(total_momentum(world) - p0)) / scale)
+    return {"momentum_drift": drift, "steps": world.substeps_total, "momentum_scale": scale,
+            "max_active_bodies": contacts, "bound": 1e-5, "passed": drift < 1e-5}
+
+
+# -- stacking ----------------------------------------------------------------------------------------
+def case_stack(device: str, quick: bool) -> dict:
+    """Five stacked boxes on the floor, sleeping off: largest tilt over 10 s (bound 2 deg)."""
+    duration = 3.0 if quick else 10.0
+    scene = load_scene("stack", {"sleep_time": 0.0})
+    world = World(scene.finalize(device))
+    tilt = [0.0]
+    drift = [0.0]
+    x0 = world.body_poses()[1].copy()
+
+    def measure(w):
+        _, pos, quat = w.body_poses()
+        r = quat_to_matrix_np(quat)
+        tilt[0] = max(tilt[0], float(np.degrees(np.arccos(np.clip(np.abs(r[:, 2, 2]), 0, 1))).max()))
+        drift[0] = max(drift[0], float(np.linalg.norm(pos[:, :2] - x0[:, :2], axis=1).max()))
+
+    _run(world, duration, every=measure)
+    z = world.body_poses()[1][:, 2]
+    return {"max_tilt_deg": tilt[0], "max_lateral_drift": drift[0], "duration": duration,
+            "top_height": float(z.max()), "bound_tilt_deg": 2.0, "passed": tilt[0] < 2.0}
+
+
+CASES = {"floating_box": case_floating_box, "restitution": case_restitution, "momentum": case_momentum,
+         "stack": case_stack}

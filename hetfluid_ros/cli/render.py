@@ -1,0 +1,451 @@
+"""hetfluid-render: draw the fluid particles and rigid bodies of a recording as a PNG or an animated GIF.
+
+``hetfluid-render IN.mcap --out F.png`` draws the last recorded cloud (``--time T`` picks another);
+``--out F.gif`` animates up to ``--frames N`` clouds spread over the recording. Particles are
+coloured by speed (dark blue = still, up to white at ``--vmax``), bodies are drawn from their
+recorded markers (box, sphere, cylinder, mesh) in their recorded poses, static scene geometry
+(from the scene in the recording's metadata) in grey. Orthographic views: ``xz`` (side, default),
+``xy`` (top), ``yz`` (end) or ``iso``. No plotting library: PNG via zlib, GIF with its own LZW.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+import sys
+import tempfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from ..io import convert, mcap_read
+
+BACKGROUND = np.array([250, 250, 247], np.uint8)
+STATIC_RGB = np.array([200, 200, 206], float)
+BODY_RGB = np.array([230, 120, 30], float)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hetfluid-render", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("input", help="recording (.mcap) with ~/fluid/points and ~/bodies/markers")
+    p.add_argument("--out", required=True, help="F.png (one frame) or F.gif (animation)")
+    p.add_argument("--view", default="xz", choices=("xz", "xy", "yz", "iso"))
+    p.add_argument("--width", type=int, default=640, help="image width [px] (height follows the scene)")
+    p.add_argument("--time", type=float, help="PNG: draw the cloud nearest this recording time [s] (default: last)")
+    p.add_argument("--frames", type=int, default=48, help="GIF: most frames (default 48)")
+    p.add_argument("--fps", type=float, default=12.0, help="GIF: frames per second (default 12)")
+    p.add_argument("--vmax", type=float, help="speed shown white [m/s] (default: 99th percentile)")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    out = Path(args.out)
+    if out.suffix.lower() not in (".png", ".gif"):
+        print("hetfluid-render: error: --out must end in .png or .gif", file=sys.stderr)
+        return 2
+    if not Path(args.input).is_file():
+        print(f"hetfluid-render: error: no such file {args.input!r}", file=sys.stderr)
+        return 2
+    try:
+        n = render(args.input, out, view=args.view, width=args.width, at_time=args.time, max_frames=args.frames,
+                   fps=args.fps, vmax=args.vmax)
+    except ValueError as exc:
+        print(f"hetfluid-render: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out} ({n} frame{'s' if n != 1 else ''})")
+    return 0
+
+
+# -- reading -------------------------------------------------------------------------------------
+def _topics(path) -> dict:
+    meta = mcap_read.read_metadata(path).get("hetfluid", {})
+    if "topics" in meta:
+        return json.loads(meta["topics"])
+    infos = mcap_read.list_topics(path)
+    pick = lambda suffix, t: next((i.topic for i in infos if i.topic.endswith(suffix) and i.type_name == t), None)  # noqa: E731
+    return {"cloud": pick("fluid/points", "sensor_msgs/msg/PointCloud2"),
+            "markers": pick("bodies/markers", "visualization_msgs/msg/MarkerArray")}
+
+
+def static_points(path) -> np.ndarray:
+    """Boundary sample positions of the recording's scene (empty if the scene cannot be loaded)."""
+    from ..sim.scenes import SceneError, load_scene
+
+    meta = mcap_read.read_metadata(path).get("hetfluid", {})
+    if "scene" not in meta:
+        return np.zeros((0, 3))
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            scene_arg = meta["scene"]
+            if meta.get("scene_yaml"):
+                p = Path(tmp) / "scene.yaml"
+                p.write_text(meta["scene_yaml"])
+                scene_arg = str(p)
+            overrides = json.loads(meta.get("solver_overrides", "{}"))
+            builder = load_scene(scene_arg, overrides).builder()
+    except (SceneError, ValueError, OSError):
+        return np.zeros((0, 3))
+    pts = builder._static_points  # host-side samples; no device needed
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
+
+
+def read_frames(path):
+    """[(stamp_ns, fluid xyz (n,3), speed (n,), markers list)] for every recorded cloud."""
+    topics = _topics(path)
+    cloud_topic, marker_topic = topics.get("cloud"), topics.get("markers")
+    if cloud_topic is None:
+        raise ValueError(f"{path}: no fluid cloud topic")
+    wanted = [t for t in (cloud_topic, marker_topic) if t]
+    frames, markers = [], []
+    for m in mcap_read.iter_messages(path, wanted):
+        if m.topic == marker_topic:
+            markers = [mk for mk in m.message.markers if mk.action == mk.ADD]
+        else:
+            cols = convert.cloud_to_numpy(m.message)
+            xyz = convert.cloud_xyz(m.message).astype(np.float64)
+            speed = cols.get("speed", np.zeros(len(xyz))).astype(np.float64)
+            frames.append((convert.ns_from_time(m.message.header.stamp), xyz, speed, markers))
+    if not frames:
+        raise ValueError(f"{path}: no fluid clouds recorded on {cloud_topic}")
+    return frames
+
+
+# -- geometry --------------------------------------------------------------------------------------
+def _quat_matrix(q) -> np.ndarray:
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+_MESH_CACHE: dict = {}
+
+
+def marker_points(marker, step: float) -> np.ndarray:
+    """Surface samples of a body marker in the world frame, about ``step`` apart [m]."""
+    s = np.array([marker.scale.x, marker.scale.y, marker.scale.z])
+    if marker.type == marker.MESH_RESOURCE:
+        local = _mesh_points(marker.mesh_resource) * s
+    else:
+        n = np.maximum(2, np.ceil(s / step).astype(int) + 1)
+        g = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, k) for k in n], indexing="ij"), -1).reshape(-1, 3)
+        if marker.type == marker.CUBE:
+            local = g[np.any(np.abs(g) >= 0.5 - 1e-9, axis=1)]
+        elif marker.type == marker.SPHERE:
+            local = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12) * 0.5
+        elif marker.type == marker.CYLINDER:
+            r = np.linalg.norm(g[:, :2], axis=1, keepdims=True)
+            local = np.concatenate([g[:, :2] / np.maximum(r, 1e-12) * 0.5, g[:, 2:]], 1)
+            local = np.concatenate([local, g[np.abs(g[:, 2]) >= 0.5 - 1e-9]])
+            local = local[np.linalg.norm(local[:, :2], axis=1) <= 0.5 + 1e-9]
+        else:
+            return np.zeros((0, 3))
+        local = local * s
+    p, q = marker.pose.position, marker.pose.orientation
+    return local @ _quat_matrix((q.x, q.y, q.z, q.w)).T + np.array([p.x, p.y, p.z])
+
+
+def _mesh_points(uri: str) -> np.ndarray:
+    if uri not in _MESH_CACHE:
+        try:
+            import trimesh
+
+            from ..ros.marker_parsing import resolve_mesh_uri
+
+            mesh = trimesh.load(resolve_mesh_uri(uri), force="mesh")
+            v = np.asarray(mesh.vertices, float)
+            f = np.asarray(mesh.faces, int)
+            _MESH_CACHE[uri] = np.concatenate([v, v[f].mean(axis=1)]) if len(f) else v
+        except Exception:  # a mesh that cannot be read is simply not drawn
+            _MESH_CACHE[uri] = np.zeros((0, 3))
+    return _MESH_CACHE[uri]
+
+
+def project(points: np.ndarray, view: str) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) image-plane coordinates (v up) and depth (larger = nearer the viewer)."""
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    if view == "xz":
+        return np.stack([x, z], 1), -y
+    if view == "xy":
+        return np.stack([x, y], 1), z
+    if view == "yz":
+        return np.stack([y, z], 1), x
+    c, s = np.cos(np.radians(35.0)), np.sin(np.radians(35.0))
+    u = x * c - y * s
+    v = z * 0.9 + (x * s + y * c) * 0.35
+    return np.stack([u, v], 1), -(x * s + y * c) * 0.9 + z * 0.3
+
+
+class Canvas:
+    """An RGB image with a fixed world->pixel mapping and depth-sorted disk splatting."""
+
+    def __init__(self, lo_uv, hi_uv, width: int):
+        self.lo = np.asarray(lo_uv, float)
+        span = np.maximum(np.asarray(hi_uv, float) - self.lo, 1e-6)
+        self.scale = (width - 1) / span[0]
+        self.width = int(width)
+        self.height = max(16, int(np.ceil(span[1] * self.scale)) + 1)
+        self.clear()
+
+    def clear(self):
+        self.rgb = np.empty((self.height, self.width, 3), np.uint8)
+        self.rgb[:] = BACKGROUND
+
+    def splat(self, uv, depth, colors, radius_px: float):
+        if len(uv) == 0:
+            return
+        order = np.argsort(depth, kind="stable")  # far first, near drawn last
+        px = (uv[order] - self.lo) * self.scale
+        cols = np.asarray(colors, float)
+        cols = cols[order] if cols.ndim == 2 else np.broadcast_to(cols, (len(order), 3))
+        r = max(0.5, radius_px)
+        k = int(np.ceil(r))
+        offsets = [(dx, dy) for dx in range(-k, k + 1) for dy in range(-k, k + 1) if dx * dx + dy * dy <= r * r + 0.25]
+        ix0 = np.round(px[:, 0]).astype(int)
+        iy0 = self.height - 1 - np.round(px[:, 1]).astype(int)
+        c8 = np.clip(cols, 0, 255).astype(np.uint8)
+        for dx, dy in offsets:
+            ix, iy = ix0 + dx, iy0 + dy
+            ok = (ix >= 0) & (ix < self.width) & (iy >= 0) & (iy < self.height)
+            self.rgb[iy[ok], ix[ok]] = c8[ok]  # later (nearer) points win: fancy assignment keeps the last
+
+
+def speed_colors(speed: np.ndarray, vmax: float) -> np.ndarray:
+    """Dark blue (still) -> light blue -> white (fast)."""
+    t = np.clip(speed / max(vmax, 1e-9), 0, 1)[:, None]
+    a, b, c = np.array([20, 60, 160.0]), np.array([60, 160, 235.0]), np.array([245, 250, 255.0])
+    return np.where(t < 0.5, a + (b - a) * (t * 2), b + (c - b) * ((t - 0.5) * 2))
+
+
+def _shade(base, depth):
+    if len(depth) == 0:
+        return np.zeros((0, 3))
+    d = (depth - depth.min()) / max(float(np.ptp(depth)), 1e-9)
+    return base[None, :] * (0.8 + 0.2 * d[:, None])
+
+
+# -- rendering -------------------------------------------------------------------------------------
+def render(path, out, view="xz", width=640, at_time=None, max_frames=48, fps=12.0, vmax=None) -> int:
+    frames = read_frames(path)
+    statics = static_points(path)
+    out = Path(out)
+    if out.suffix.lower() == ".png":
+        if at_time is None:
+            chosen = [frames[-1]]
+        else:
+            t0 = frames[0][0]
+            chosen = [min(frames, key=lambda f: abs((f[0] - t0) / 1e9 - at_time))]
+    else:
+        idx = np.unique(np.linspace(0, len(frames) - 1, max(1, min(max_frames, len(frames)))).round().astype(int))
+        chosen = [frames[i] for i in idx]
+    # one fixed view for every frame: scene bounds + fluid bounds (robust to stray particles)
+    every = [statics] + [f[1] for f in chosen]
+    allpts = np.concatenate([p for p in every if len(p)]) if any(len(p) for p in every) else np.zeros((1, 3))
+    uv_all, _ = project(allpts, view)
+    lo, hi = np.percentile(uv_all, 0.2, axis=0), np.percentile(uv_all, 99.8, axis=0)
+    if len(statics):
+        suv, _ = project(statics, view)
+        lo, hi = np.minimum(lo, suv.min(0)), np.maximum(hi, suv.max(0))
+    margin = 0.05 * float(np.max(hi - lo))
+    canvas = Canvas(lo - margin, hi + margin, width)
+    spacing = _spacing(path)
+    radius_px = max(1.0, 0.55 * spacing * canvas.scale)
+    if vmax is None:
+        speeds = np.concatenate([f[2] for f in chosen])
+        vmax = float(np.percentile(speeds, 99)) if len(speeds) else 1.0
+        vmax = max(vmax, 0.05)
+    s_uv, s_d = project(statics, view) if len(statics) else (np.zeros((0, 2)), np.zeros(0))
+    s_col = _shade(STATIC_RGB, s_d)
+    images = []
+    for k, (stamp, xyz, speed, markers) in enumerate(chosen):
+        canvas.clear()
+        uv, d = project(xyz, view)
+        body_pts = [marker_points(m, spacing * 0.5) for m in markers]
+        body_pts = np.concatenate(body_pts) if body_pts else np.zeros((0, 3))
+        buv, bd = project(body_pts, view)
+        # static geometry as a backdrop (a cut-away view: tank walls never hide the fluid), then
+        # one depth-sorted pass so that bodies and fluid occlude each other correctly
+        canvas.splat(s_uv, s_d, s_col, radius_px)
+        canvas.splat(np.concatenate([uv, buv]), np.concatenate([d, bd]),
+                     np.concatenate([speed_colors(speed, vmax), _shade(BODY_RGB, bd)]), radius_px)
+        if len(chosen) > 1:  # a progress bar instead of text
+            bar = int(round((k + 1) / len(chosen) * (canvas.width - 1)))
+            canvas.rgb[-3:, :bar] = (60, 60, 60)
+        images.append(canvas.rgb.copy())
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".png":
+        write_png(out, images[0])
+    else:
+        write_gif(out, images, delay_cs=max(2, int(round(100.0 / fps))))
+    return len(images)
+
+
+def _spacing(path) -> float:
+    meta = mcap_read.read_metadata(path).get("hetfluid", {})
+    try:
+        return float(json.loads(meta["parameters"])["solver.spacing"])
+    except (KeyError, ValueError, TypeError):
+        return 0.02
+
+
+# -- image files -----------------------------------------------------------------------------------
+def write_png(path, rgb: np.ndarray) -> None:
+    """An 8-bit RGB PNG (zlib-compressed scanlines, filter 0)."""
+    rgb = np.ascontiguousarray(rgb, np.uint8)
+    h, w, _ = rgb.shape
+    raw = np.concatenate([np.zeros((h, 1), np.uint8), rgb.reshape(h, w * 3)], axis=1).tobytes()
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+    data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) \
+        + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    Path(path).write_bytes(data)
+
+
+def read_png(path) -> np.ndarray:
+    """Read back a PNG written by :func:`write_png` (8-bit RGB, filter 0 only)."""
+    data = Path(path).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
+    pos, idat, w, h = 8, b"", 0, 0
+    while pos < len(data):
+        (n,) = struct.unpack(">I", data[pos:pos + 4])
+        tag, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
+        if zlib.crc32(tag + body) & 0xFFFFFFFF != struct.unpack(">I", data[pos + 8 + n:pos + 12 + n])[0]:
+            raise ValueError(f"PNG chunk {tag!r}: bad CRC")
+        if tag == b"IHDR":
+            w, h = struct.unpack(">II", body[:8])
+        elif tag == b"IDAT":
+            idat += body
+        pos += 12 + n
+    rows = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(h, 1 + 3 * w)
+    if np.any(rows[:, 0] != 0):
+        raise ValueError("only filter type 0 is supported")
+    return rows[:, 1:].reshape(h, w, 3)
+
+
+def _palette_332() -> np.ndarray:
+    i = np.arange(256)
+    r, g, b = (i >> 5) & 7, (i >> 2) & 7, i & 3
+    return np.stack([r * 255 // 7, g * 255 // 7, b * 255 // 3], 1).astype(np.uint8)
+
+
+def quantize_332(rgb: np.ndarray) -> np.ndarray:
+    """RGB -> indices of the 3-3-2 palette (rounded to the nearest level)."""
+    rgb = rgb.astype(np.int32)
+    r = (rgb[..., 0] * 7 + 127) // 255
+    g = (rgb[..., 1] * 7 + 127) // 255
+    b = (rgb[..., 2] * 3 + 127) // 255
+    return ((r << 5) | (g << 2) | b).astype(np.uint8)
+
+
+def lzw_encode(indices: bytes, min_code_size: int = 8) -> bytes:
+    """GIF LZW (variable code width up to 12 bits, LSB-first packing)."""
+    clear, end = 1 << min_code_size, (1 << min_code_size) + 1
+    out = bytearray()
+    bits = nbits = 0
+    width = min_code_size + 1
+    table: dict = {}
+    next_code = end + 1
+
+    def emit(code):
+        nonlocal bits, nbits
+        bits |= code << nbits
+        nbits += width
+        while nbits >= 8:
+            out.append(bits & 0xFF)
+            bits >>= 8
+            nbits -= 8
+
+    emit(clear)
+    it = iter(indices)
+    try:
+        prefix = next(it)
+    except StopIteration:
+        emit(end)
+        return bytes(out + (bytes([bits]) if nbits else b""))
+    for px in it:
+        key = (prefix << 8) | px
+        code = table.get(key)
+        if code is not None:
+            prefix = code
+            continue
+        emit(prefix)
+        if next_code < 4096:
+            table[key] = next_code
+            next_code += 1
+            if next_code > (1 << width) and width < 12:
+                width += 1
+        else:
+            emit(clear)
+            table.clear()
+            next_code = end + 1
+            width = min_code_size + 1
+        prefix = px
+    emit(prefix)
+    emit(end)
+    if nbits:
+        out.append(bits & 0xFF)
+    return bytes(out)
+
+
+def write_gif(path, frames, delay_cs: int = 8) -> None:
+    """An animated, looping GIF89a with the 3-3-2 palette."""
+    h, w, _ = frames[0].shape
+    out = bytearray(b"GIF89a" + struct.pack("<HHBBB", w, h, 0xF7, 0, 0) + _palette_332().tobytes())
+    out += b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00"  # loop forever
+    for rgb in frames:
+        out += b"\x21\xf9\x04" + struct.pack("<BHBB", 0, delay_cs, 0, 0)
+        out += b"\x2c" + struct.pack("<HHHHB", 0, 0, w, h, 0)
+        data = lzw_encode(quantize_332(rgb).tobytes())
+        out += b"\x08"
+        for i in range(0, len(data), 255):
+            block = data[i:i + 255]
+            out += bytes([len(block)]) + block
+        out += b"\x00"
+    out += b"\x3b"
+    Path(path).write_bytes(bytes(out))
+
+
+def lzw_decode(data: bytes, min_code_size: int = 8) -> bytes:
+    """Inverse of :func:`lzw_encode` (used by the tests to check GIF frames)."""
+    clear, end = 1 << min_code_size, (1 << min_code_size) + 1
+    pos = bits = nbits = 0
+    width = min_code_size + 1
+    table = [bytes([i]) for i in range(clear)] + [b"", b""]
+    out = bytearray()
+    prev = None
+    while True:
+        while nbits < width:
+            bits |= data[pos] << nbits
+            pos += 1
+            nbits += 8
+        code = bits & ((1 << width) - 1)
+        bits >>= width
+        nbits -= width
+        if code == clear:
+            table = table[:end + 1]
+            width = min_code_size + 1
+            prev = None
+            continue
+        if code == end:
+            return bytes(out)
+        if code < len(table):
+            entry = table[code]
+            if prev is not None:
+                table.append(prev + entry[:1])
+        else:
+            entry = prev + prev[:1]
+            table.append(entry)
+        out += entry
+        prev = entry
+        if len(table) == (1 << width) and width < 12:
+            width += 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,494 @@
+"""The rigid-body side of a step: body registry, broad phase, GPU narrow phase, integration.
+
+Once per frame (:meth:`RigidSolver.begin_frame`) the CPU broad phase flags the dynamic bodies
+that may touch the fluid, another body or static geometry during the frame (AABBs of each
+body's bounding ball, widened by 1.5x its free-flight travel in the frame; the fluid occupancy
+padded by h plus 1.5x the fluid's travel). Only flagged ("active") bodies are uploaded; their
+spheres (and, for the 'boundary' coupling, fluid samples) are hashed every substep and go
+through the narrow phase, the segmented force/torque reduction and the float64 integration
+kernel. The other awake bodies fly free: :meth:`integrate_free` integrates them with numpy
+after the substeps have been launched (so on CUDA this overlaps the queued GPU work), using the
+same arithmetic as the kernel. ``broad_phase='gpu_all'`` makes every awake body active; the
+trajectories are the same because a free body gets exactly zero contact force on the GPU.
+
+Sleeping (``sleep_time`` > 0): a body that stays slower than ``sleep_speed`` while touching
+static geometry or other bodies for ``sleep_time`` seconds is frozen (velocities zeroed) until
+the fluid or an awake body's box touches it; it then wakes with zero velocity.
+
+Tables: dynamic spheres (cell = largest sphere diameter), dynamic fluid samples (cell = h),
+static contact points (model wall samples, radius dx/2, and static bodies' spheres; cell = h,
+built when the static set changes).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import warp as wp
+
+from ..boundary import BoundarySet, wall_contact_gains
+from ..broadphase import FLAG_BODY, FLAG_STATIC, BroadPhase, FluidOccupancy
+from ..contact import compute_sphere_contacts
+from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
+from ..hashing import SpatialHash
+from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, initial_state,
+                     integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np, update_points)
+from .spec import BodySpec
+
+STATIC_BOX_CELLS = 2.0  # static AABBs: contact points grouped in cubes of this many kernel radii
+MIN_SPEED_LIMIT = 1000.0  # [m/s] a body faster than max(this, model.max_speed) counts as diverged
+
+
+class _Buffers:
+    """Device arrays that grow on demand and are reused (views of the requested length)."""
+
+    def __init__(self, device):
+        self.device = device
+        self._arrays: dict = {}
+
+    def get(self, name: str, n: int, dtype):
+        arr = self._arrays.get(name)
+        if arr is None or arr.shape[0] < n:
+            arr = wp.zeros(max(n, 16, 0 if arr is None else 2 * arr.shape[0]), dtype=dtype, device=self.device)
+            self._arrays[name] = arr
+        return arr[:n] if n else arr[:0]
+
+    def put(self, name: str, values: np.ndarray, dtype):
+        arr = self.get(name, len(values), dtype)
+        if len(values):
+            arr.assign(values)
+        return arr
+
+
+class RigidSolver:
+    """Rigid bodies of one world (see the module docstring)."""
+
+    def __init__(self, model, max_spheres_per_body: int = 20000):
+        cfg = model.config
+        self.model = model
+        self.device = model.device
+        self.config = cfg
+        self.max_spheres_per_body = int(max_spheres_per_body)
+        self.default_radius = cfg.rigid_sphere_radius or 0.5 * cfg.spacing
+        self.integrator = INTEGRATOR_SYMPLECTIC if cfg.integrator == "symplectic_euler" else INTEGRATOR_EXPLICIT
+        self.gravity = np.asarray(cfg.gravity, np.float64)
+        self.speed_limit = max(MIN_SPEED_LIMIT, float(model.max_speed))
+        k_unit, _ = wall_contact_gains(model.sound_speed, model.h)
+        self.fluid_omega2 = k_unit  # 'dem' coupling stiffness per unit reduced mass [1/s^2]
+        self.records: dict = {}  # name -> (spec, BodyShape), insertion order (static and dynamic)
+        self._fresh: set = set()  # dynamic names whose state comes from their spec at the next pack
+        self.arrays = BodyArrays([], [], [], [])
+        self._dirty = False
+        self._static_dirty = True
+        self.broad = BroadPhase()
+        self.buffers = _Buffers(self.device)
+        with wp.ScopedDevice(self.device):
+            self.bad_count = wp.zeros(1, dtype=int)
+            self.rigid_hash = SpatialHash(2.0 * self.default_radius, self.device)
+            self.sample_hash = SpatialHash(model.h, self.device)
+            self.static_hash = SpatialHash(model.h, self.device)
+        self.fluid_boundary = BoundarySet.from_model(model)
+        self._cpu_bad = 0
+        self._active = np.zeros(0, np.int64)
+        self._free = np.zeros(0, np.int64)
+        self._flags = np.zeros(0, np.uint8)
+        self.sphere_total = self.sample_total = 0
+        self.info = {"active_bodies": 0, "cpu_bodies": 0, "sleeping_bodies": 0, "broad_phase_ms": 0.0,
+                     "active_spheres": 0, "active_samples": 0, "contact_dt": math.inf}
+
+    # -- registry -------------------------------------------------------------------------------
+    def add(self, spec: BodySpec) -> None:
+        if not isinstance(spec, BodySpec):
+            raise ValueError(f"add_body: expected a BodySpec, got {type(spec).__name__}")
+        radius = spec.sphere_radius if spec.sphere_radius is not None else self.default_radius
+        with_samples = spec.static or self.config.coupling == "boundary"
+        shape = body_shape(spec, radius, self.config.spacing, self.model.h, self.max_spheres_per_body, with_samples)
+        old = self.records.get(spec.name)
+        self.records[spec.name] = (spec, shape)
+        if spec.static or (old is not None and old[0].static):
+            self._static_dirty = True
+        if not spec.static:
+            self._fresh.add(spec.name)
+        self._dirty = True
+
+    def remove(self, name: str) -> bool:
+        rec = self.records.pop(name, None)
+        if rec is None:
+            return False
+        self._fresh.discard(name)
+        self._dirty = True
+        self._static_dirty |= rec[0].static
+        return True
+
+    def clear_dynamic(self) -> int:
+        names = [n for n, (spec, _) in self.records.items() if not spec.static]
+        for n in names:
+            self.remove(n)
+        return len(names)
+
+    def pack(self) -> BodyArrays:
+        """Rebuild the packed dynamic arrays after adds/removes (keeps the state of survivors)."""
+        if not self._dirty:
+            return self.arrays
+        old = self.arrays
+        names, specs, shapes, states = [], [], [], []
+        for name, (spec, shape) in self.records.items():
+            if spec.static:
+                continue
+            names.append(name)
+            specs.append(spec)
+            shapes.append(shape)
+            if name in self._fresh or name not in old.index:
+                states.append(initial_state(spec, shape))
+            else:
+                states.append(old.state_of(name))
+        arrays = BodyArrays(names, specs, shapes, states)
+        for k, name in enumerate(names):
+            if name in old.index and name not in self._fresh:
+                j = old.index[name]
+                arrays.rest_time[k], arrays.asleep[k] = old.rest_time[j], old.asleep[j]
+        self.arrays = arrays
+        self._fresh.clear()
+        self._dirty = False
+        radii = list(arrays.radius) + [self.default_radius]
+        self.rigid_hash = SpatialHash(2.0 * float(max(radii)), self.device)
+        if self._static_dirty:
+            self._rebuild_static()
+        return arrays
+
+    def _rebuild_static(self) -> None:
+        m = self.model
+        pts = [m.boundary_positions_host]
+        radii = [np.full(m.boundary_count, 0.5 * self.config.spacing)]
+        samples = []
+        for spec, shape in self.records.values():
+            if not spec.static:
+                continue
+            q = np.asarray(spec.orientation, np.float64)[None]
+            origin = np.asarray(spec.position, np.float64)
+            com = origin + rotate_np(q, shape.com_in_source[None])[0]
+            pts.append(com + rotate_np(np.repeat(q, len(shape.spheres.centers), 0), np.asarray(shape.spheres.centers)))
+            radii.append(np.full(len(shape.spheres.centers), shape.spheres.radius))
+            if len(shape.samples):
+                samples.append(com + rotate_np(np.repeat(q, len(shape.samples), 0), shape.samples))
+        points = np.concatenate(pts) if pts else np.zeros((0, 3))
+        radius = np.concatenate(radii) if radii else np.zeros(0)
+        self.static_points_host, self.static_radius_host = points, radius
+        with wp.ScopedDevice(self.device):
+            self.static_x = wp.array(points.astype(np.float32), dtype=wp.vec3)
+            self.static_r = wp.array(radius.astype(np.float32), dtype=float)
+            self.static_hash = SpatialHash(m.h, self.device)
+            self.static_hash.build(self.static_x)
+        self.static_reach = float(radius.max(initial=0.0))
+        self.static_lo, self.static_hi = _static_boxes(points, radius, STATIC_BOX_CELLS * m.h)
+        extra = np.concatenate(samples) if samples else np.zeros((0, 3))
+        self.fluid_boundary = BoundarySet.extended(m, extra, np.full(len(extra), m.particle_mass),
+                                                   np.ones(len(extra)))
+        self._static_dirty = False
+
+    def static_sphere_positions(self) -> dict:
+        """World centres [m] of each static body's spheres, by name."""
+        out = {}
+        for name, (spec, shape) in self.records.items():
+            if spec.static:
+                q = np.asarray(spec.orientation, np.float64)[None]
+                com = np.asarray(spec.position, np.float64) + rotate_np(q, shape.com_in_source[None])[0]
+                out[name] = com + rotate_np(np.repeat(q, shape.spheres.sphere_count, 0),
+                                            np.asarray(shape.spheres.centers))
+        return out
+
+    # -- per frame ------------------------------------------------------------------------------
+    def snapshot(self):
+        self.pack()
+        return self.arrays.snapshot()
+
+    def restore(self, snap) -> None:
+        self.arrays.restore(snap)
+
+    def begin_frame(self, frame_dt: float, fluid_positions: np.ndarray | None, fluid_speed: float,
+                    all_active: bool = False) -> float:
+        """Broad phase and upload for one frame; returns the contact time-step limit [s] (inf if none)."""
+        a = self.pack()
+        self._cpu_bad = 0
+        self.bad_count.zero_()
+        n, cfg = a.n, self.config
+        if n == 0:
+            self._set_active(np.zeros(0, np.int64), np.zeros(0, np.int64))
+            self.info.update(active_bodies=0, cpu_bodies=0, sleeping_bodies=0, broad_phase_ms=0.0,
+                             active_spheres=0, active_samples=0, contact_dt=math.inf)
+            return math.inf
+        t0 = time.perf_counter()
+        g = float(np.linalg.norm(self.gravity))
+        speed = np.sqrt((a.v * a.v).sum(axis=1))
+        margin = 1.5 * (speed * frame_dt + 0.5 * g * frame_dt * frame_dt) + 1e-6
+        reach = (a.bound_radius + margin)[:, None]
+        occupancy = None
+        if fluid_positions is not None and len(fluid_positions):
+            pad = self.model.h + 0.5 * cfg.spacing + 1.5 * fluid_speed * frame_dt
+            occupancy = FluidOccupancy.from_positions(fluid_positions, 2.0 * self.model.h, padding=pad)
+        res = self.broad.run(a.x - reach, a.x + reach, occupancy, self.static_lo, self.static_hi,
+                             a.sphere_count, awake=~a.asleep)
+        flags = res.flags
+        woken = a.asleep & (flags != 0)
+        if woken.any():
+            a.asleep[woken] = False
+            a.rest_time[woken] = 0.0
+        awake = ~a.asleep
+        if all_active or cfg.broad_phase == "gpu_all":
+            active = np.flatnonzero(awake)
+        else:
+            active = np.flatnonzero(flags != 0)
+        free = np.flatnonzero(awake & (flags == 0)) if not (all_active or cfg.broad_phase == "gpu_all") \
+            else np.zeros(0, np.int64)
+        self._flags = flags
+        touching = np.flatnonzero(awake & ((flags & (FLAG_BODY | FLAG_STATIC)) != 0))
+        contact_dt = math.inf
+        if len(touching):
+            m_eff = 0.5 * float(a.sphere_mass[touching].min())
+            e = float(a.restitution[touching].min())
+            zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+            omega_d = math.sqrt(cfg.contact_stiffness / m_eff) * math.sqrt(max(1.0 - zeta * zeta, 1e-6))
+            contact_dt = math.pi / omega_d / cfg.contact_steps
+        bp_ms = 1e3 * (time.perf_counter() - t0)
+        self._set_active(active, free)
+        self.info.update(active_bodies=len(active), cpu_bodies=len(free), sleeping_bodies=int(a.asleep.sum()),
+                         broad_phase_ms=bp_ms, active_spheres=self.sphere_total,
+                         active_samples=self.sample_total, contact_dt=contact_dt)
+        return contact_dt
+
+    def _set_active(self, active: np.ndarray, free: np.ndarray) -> None:
+        """Upload the compacted active bodies, their spheres and samples."""
+        a, buf = self.arrays, self.buffers
+        self._active, self._free = active, free
+        k = len(active)
+        self.body_count = k
+        s_count = a.sphere_count[active]
+        s_idx = _ranges(a.sphere_start[active], s_count)
+        use_samples = self.config.coupling == "boundary"
+        b_count = a.sample_count[active] if use_samples else np.zeros(k, np.int64)
+        b_idx = _ranges(a.sample_start[active], b_count)
+        self.sphere_total, self.sample_total = len(s_idx), len(b_idx)
+        i32 = np.int32
+        self.bx = buf.put("bx", a.x[active], wp.vec3d)
+        self.bq = buf.put("bq", a.q[active], wp.quatd)
+        self.bv = buf.put("bv", a.v[active], wp.vec3d)
+        self.bw = buf.put("bw", a.w[active], wp.vec3d)
+        self.b_inv_mass = buf.put("b_inv_mass", a.inv_mass[active], wp.float64)
+        self.b_inertia = buf.put("b_inertia", a.inertia[active], wp.mat33d)
+        self.b_inv_inertia = buf.put("b_inv_inertia", a.inv_inertia[active], wp.mat33d)
+        self.b_radius = buf.put("b_radius", a.radius[active].astype(np.float32), float)
+        self.b_sphere_mass = buf.put("b_sphere_mass", a.sphere_mass[active].astype(np.float32), float)
+        self.b_restitution = buf.put("b_restitution", a.restitution[active].astype(np.float32), float)
+        self.b_friction = buf.put("b_friction", a.friction[active].astype(np.float32), float)
+        self.b_sphere_start = buf.put("b_sphere_start", (np.cumsum(s_count) - s_count).astype(i32), int)
+        self.b_sphere_count = buf.put("b_sphere_count", s_count.astype(i32), int)
+        self.b_sample_start = buf.put("b_sample_start", (np.cumsum(b_count) - b_count).astype(i32), int)
+        self.b_sample_count = buf.put("b_sample_count", b_count.astype(i32), int)
+        self.b_force = buf.get("b_force", k, wp.vec3d)
+        self.b_torque = buf.get("b_torque", k, wp.vec3d)
+        S, B = self.sphere_total, self.sample_total
+        self.s_body = buf.put("s_body", np.repeat(np.arange(k), s_count).astype(i32), int)
+        self.s_local = buf.put("s_local", a.sphere_local[s_idx], wp.vec3d)
+        self.sx, self.sv, self.sw = (buf.get(n, S, wp.vec3) for n in ("sx", "sv", "sw"))
+        self.s_lever = buf.get("s_lever", S, wp.vec3d)
+        self.s_force = buf.get("s_force", S, wp.vec3)
+        self.s_torque = buf.get("s_torque", S, wp.vec3)
+        self.p_body = buf.put("p_body", np.repeat(np.arange(k), b_count).astype(i32), int)
+        self.p_local = buf.put("p_local", a.sample_local[b_idx], wp.vec3d)
+        self.px, self.pv, self.pw = (buf.get(n, B, wp.vec3) for n in ("px", "pv", "pw"))
+        self.p_lever = buf.get("p_lever", B, wp.vec3d)
+        self.p_force = buf.get("p_force", B, wp.vec3)
+        self.p_psi = buf.put("p_psi", np.full(B, self.model.particle_mass, np.float32), float)
+        self.rigid_reach = float(a.radius[active].max(initial=0.0))
+
+    # -- per substep (GPU) ----------------------------------------------------------------------
+    def pre_fluid(self) -> None:
+        """World positions of the active spheres and samples; rebuild their hash tables."""
+        d = self.device
+        if self.sphere_total:
+            wp.launch(update_points, self.sphere_total, [self.bx, self.bq, self.bv, self.bw, self.s_body,
+                                                         self.s_local, self.sx, self.sv, self.sw, self.s_lever],
+                      device=d)
+            self.rigid_hash.build(self.sx)
+        if self.sample_total:
+            wp.launch(update_points, self.sample_total, [self.bx, self.bq, self.bv, self.bw, self.p_body,
+                                                         self.p_local, self.px, self.pv, self.pw, self.p_lever],
+                      device=d)
+            self.sample_hash.build(self.px)
+
+    def fluid_density(self, fluid, state) -> None:
+        """Hook of FluidSolver.evaluate: moving samples in the fluid density."""
+        if self.sample_total:
+            m = self.model
+            wp.launch(add_sample_density, state.count,
+                      [fluid.fluid_hash.id, state.x, self.sample_hash.id, self.px, self.p_psi, m.h, m.rest_density,
+                       m.eos, fluid.stiffness, self.config.tait_gamma, state.rho, state.p], device=self.device)
+
+    def fluid_accel(self, fluid, state) -> None:
+        """Hook of FluidSolver.evaluate: the bodies' push on the fluid."""
+        m, cfg = self.model, self.config
+        if self.sample_total:
+            wp.launch(add_sample_accel, state.count,
+                      [fluid.fluid_hash.id, state.x, state.v, state.rho, state.p, self.sample_hash.id, self.px,
+                       self.pv, self.p_psi, m.particle_mass, cfg.viscosity, m.h, m.gradient_correction,
+                       fluid.contact_range, fluid.contact_k, fluid.contact_c, state.a], device=self.device)
+        if cfg.coupling == "dem" and self.sphere_total:
+            wp.launch(add_dem_fluid_accel, state.count,
+                      [fluid.fluid_hash.id, state.x, state.v, self.rigid_hash.id, self.sx, self.sv, self.s_body,
+                       self.sw, self.b_radius, self.b_sphere_mass, self.b_restitution, self.rigid_reach,
+                       0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, state.a], device=self.device)
+
+    def post_fluid(self, fluid, state, dt: float) -> None:
+        """Contact and coupling forces, per-body reduction, integration of the active bodies."""
+        if self.body_count == 0:
+            return
+        m, cfg, d = self.model, self.config, self.device
+        has_fluid = state is not None and state.count > 0
+        if self.sphere_total:
+            dem_fluid = 1 if (cfg.coupling == "dem" and has_fluid) else 0
+            fgrid = fluid.fluid_hash.id if dem_fluid else self.rigid_hash.id
+            fx = state.x if dem_fluid else self.sx
+            fv = state.v if dem_fluid else self.sv
+            has_static = 1 if self.static_x.shape[0] else 0
+            wp.launch(compute_sphere_contacts, self.sphere_total,
+                      [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_sphere_mass,
+                       self.b_restitution, self.b_friction, self.rigid_reach, cfg.contact_stiffness,
+                       self.static_hash.id if has_static else self.rigid_hash.id, self.static_x, self.static_r,
+                       has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing, m.particle_mass,
+                       self.fluid_omega2, self.s_force, self.s_torque], device=d)
+        if self.sample_total:
+            if has_fluid:
+                wp.launch(compute_sample_forces, self.sample_total,
+                          [fluid.fluid_hash.id, state.x, state.v, state.rho, state.p, self.px, self.pv, self.p_psi,
+                           m.particle_mass, cfg.viscosity, m.h, m.gradient_correction, fluid.contact_range,
+                           fluid.contact_k, fluid.contact_c, self.p_force], device=d)
+            else:
+                self.p_force.zero_()
+        wp.launch(reduce_wrench, self.body_count,
+                  [self.b_sphere_start, self.b_sphere_count, self.s_force, self.s_torque, self.s_lever,
+                   self.b_sample_start, self.b_sample_count, self.p_force, self.p_lever, self.b_force, self.b_torque],
+                  device=d)
+        wp.launch(integrate_bodies, self.body_count,
+                  [self.bx, self.bq, self.bv, self.bw, self.b_force, self.b_torque, self.b_inv_mass, self.b_inertia,
+                   self.b_inv_inertia, wp.vec3d(*self.gravity), wp.float64(dt), self.integrator,
+                   wp.float64(self.speed_limit), self.bad_count], device=d)
+
+    # -- CPU free flight and end of frame -------------------------------------------------------
+    def integrate_free(self, substeps: int, dt: float) -> None:
+        """Free flight of the bodies that touch nothing (numpy, same arithmetic as the kernel)."""
+        ids = self._free
+        if len(ids) == 0:
+            return
+        a = self.arrays
+        x, q, v, w = a.x[ids], a.q[ids], a.v[ids], a.w[ids]
+        zero = np.zeros_like(x)
+        inv_m, inertia, inv_i = a.inv_mass[ids], a.inertia[ids], a.inv_inertia[ids]
+        for _ in range(substeps):
+            integrate_np(x, q, v, w, zero, zero, inv_m, inertia, inv_i, self.gravity, dt, self.integrator)
+        a.x[ids], a.q[ids], a.v[ids], a.w[ids] = x, q, v, w
+        finite = np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1) & np.isfinite(w).all(axis=1) \
+            & np.isfinite(q).all(axis=1)
+        fast = np.sqrt((v * v).sum(axis=1)) > self.speed_limit
+        self._cpu_bad = int((~finite | fast).sum())
+
+    def finish_frame(self, frame_dt: float) -> int:
+        """Copy the active bodies back to the host; returns the count of diverged bodies."""
+        bad = self._cpu_bad
+        if self.body_count:
+            bad += int(self.bad_count.numpy()[0])
+            a, ids = self.arrays, self._active
+            a.x[ids] = self.bx.numpy()
+            a.q[ids] = self.bq.numpy()
+            a.v[ids] = self.bv.numpy()
+            a.w[ids] = self.bw.numpy()
+        if bad == 0:
+            self._update_sleep(frame_dt)
+        return bad
+
+    def _update_sleep(self, frame_dt: float) -> None:
+        cfg, a = self.config, self.arrays
+        if cfg.sleep_time <= 0.0 or a.n == 0 or len(self._flags) != a.n:
+            return
+        speed = np.sqrt((a.v * a.v).sum(axis=1))
+        spin = np.sqrt((a.w * a.w).sum(axis=1)) * a.bound_radius
+        touching = (self._flags & (FLAG_BODY | FLAG_STATIC)) != 0
+        resting = ~a.asleep & touching & (speed < cfg.sleep_speed) & (spin < cfg.sleep_speed) \
+            & ((self._flags & 1) == 0)  # never in the fluid
+        a.rest_time[:] = np.where(resting, a.rest_time + frame_dt, 0.0)
+        fall = resting & (a.rest_time >= cfg.sleep_time)
+        if fall.any():
+            a.asleep[fall] = True
+            a.v[fall] = 0.0
+            a.w[fall] = 0.0
+
+    # -- queries --------------------------------------------------------------------------------
+    def origin_poses(self) -> tuple:
+        """(names, (n,3) body-frame origins [m], (n,4) xyzw) for every body, insertion order."""
+        a = self.pack()
+        names = list(self.records)
+        pos = np.zeros((len(names), 3))
+        quat = np.zeros((len(names), 4))
+        if a.n:
+            r = quat_to_matrix_np(a.q)
+            origin = a.x - np.einsum("nij,nj->ni", r, a.com_offset)
+        for k, name in enumerate(names):
+            spec = self.records[name][0]
+            if spec.static:
+                pos[k], quat[k] = spec.position, spec.orientation
+            else:
+                j = a.index[name]
+                pos[k], quat[k] = origin[j], a.q[j]
+        return names, pos, quat
+
+    def velocities(self) -> tuple:
+        a = self.pack()
+        lin = np.zeros((len(self.records), 3))
+        ang = np.zeros((len(self.records), 3))
+        for k, name in enumerate(self.records):
+            if name in a.index:
+                lin[k], ang[k] = a.v[a.index[name]], a.w[a.index[name]]
+        return lin, ang
+
+    def sphere_positions(self) -> np.ndarray:
+        a = self.pack()
+        statics = self.static_sphere_positions()
+        dyn = None
+        if a.n:
+            q = np.repeat(a.q, a.sphere_count, axis=0)
+            dyn = np.repeat(a.x, a.sphere_count, axis=0) + rotate_np(q, a.sphere_local)
+        out = []
+        for name in self.records:
+            if name in statics:
+                out.append(statics[name])
+            else:
+                k = a.index[name]
+                s0 = a.sphere_start[k]
+                out.append(dyn[s0:s0 + a.sphere_count[k]])
+        return (np.concatenate(out) if out else np.zeros((0, 3))).astype(np.float32)
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenation of range(starts[i], starts[i] + counts[i]) as int64."""
+    counts = np.asarray(counts, np.int64)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    shift = np.repeat(np.asarray(starts, np.int64) - (np.cumsum(counts) - counts), counts)
+    return np.arange(total, dtype=np.int64) + shift
+
+
+def _static_boxes(points: np.ndarray, radius: np.ndarray, cell: float) -> tuple:
+    """AABBs [m] of static contact points grouped by cubes of side ``cell``, padded by their radii."""
+    if len(points) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    keys = np.floor(points / cell).astype(np.int64)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    group = group.ravel()
+    order = np.argsort(group, kind="stable")
+    g = group[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    lo = np.minimum.reduceat(points[order] - radius[order, None], starts, axis=0)
+    hi = np.maximum.reduceat(points[order] + radius[order, None], starts, axis=0)
+    return lo, hi
