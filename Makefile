@@ -13,8 +13,10 @@ $(STAMP): setup.py
 	$(BIN)/pip install -e '.[test]'
 	touch $(STAMP)
 
+# The node, headless, on the demo scene: bodies spawned through its ~/spawn topic, recorded to
+# out/demo.mcap, rendered to out/demo.png and out/demo.gif (GPU if present, else a ~1 min CPU run).
 demo: $(STAMP)
-	$(BIN)/hetfluid-sim --scene demo --duration 1.0 --json out/demo_summary.json
+	$(BIN)/python -m hetfluid_ros.ros.demo --out out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

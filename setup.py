@@ -14,6 +14,7 @@ setup(
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/msg_docs", glob("msg_docs/*.md")),
         ("share/" + PACKAGE + "/bags", glob("bags/*.mcap")),
+        ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
     ],
     python_requires=">=3.10",
     install_requires=[

@@ -26,7 +26,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from hetfluid_ros.io import convert, mcap_read
-from test_node_requests import TINY_SCENE, marker
+from test_node_requests import TEAPOT, TINY_SCENE, marker
 
 START_TIMEOUT_S = 120.0  # includes Warp kernel compilation on a machine without a cache
 WAIT_S = 30.0
@@ -46,9 +46,9 @@ class Client:
         self.clouds, self.poses, self.status, self.markers = [], [], [], []
         n = self.node
         n.create_subscription(PointCloud2, "/hetfluid/fluid/points", self.clouds.append, qos_profile_sensor_data)
-        n.create_subscription(PoseArray, "/hetfluid/bodies/poses", self.poses.append, 10)
-        n.create_subscription(MarkerArray, "/hetfluid/bodies/markers", self.markers.append, 10)
-        n.create_subscription(DiagnosticArray, "/hetfluid/status", self.status.append, QoSProfile(depth=100))
+        n.create_subscription(PoseArray, "/hetfluid/bodies/poses", self.poses.append, 500)
+        n.create_subscription(MarkerArray, "/hetfluid/bodies/markers", self.markers.append, 500)
+        n.create_subscription(DiagnosticArray, "/hetfluid/status", self.status.append, QoSProfile(depth=500))
         self.spawn = n.create_publisher(MarkerArray, "/hetfluid/spawn", QoSProfile(depth=100))
         self.fluid = n.create_publisher(Marker, "/hetfluid/fluid/add", QoSProfile(depth=100))
         self.reset = n.create_client(Trigger, "/hetfluid/reset")
@@ -168,8 +168,7 @@ def test_bad_parameters_are_refused_with_a_reason(setup):
 
 def test_spawn_appears_in_poses_within_one_output_frame(setup):
     c = setup["client"]
-    if not _bodies(setup):
-        pytest.skip("World has no rigid-body API in this tree yet")
+    assert _bodies(setup)
     c.spawn.publish(MarkerArray(markers=[marker(ns="crate", id_=1, pos=(0.3, 0.15, 0.3), scale=(0.06, 0.06, 0.06),
                                                 text="density=500")]))
     r = c.wait_result("crate/1")
@@ -191,6 +190,15 @@ def test_spawn_appears_in_poses_within_one_output_frame(setup):
     assert abs(first.poses[0].position.x - 0.3) < 0.05
     c.wait_for(lambda: any(m.ns == "crate" and m.id == 1 and m.type == Marker.CUBE
                            for a in c.markers for m in a.markers), what="the crate's marker")
+    # a mesh that is not watertight (the discretiser fills it robustly), by file:// URI
+    c.spawn.publish(MarkerArray(markers=[marker(Marker.MESH_RESOURCE, ns="pot", id_=1, pos=(0.15, 0.15, 0.3),
+                                                scale=(0.015,) * 3, mesh="file://" + str(TEAPOT))]))
+    r = c.wait_result("pot/1")
+    assert r["accepted"] == "true", r
+    c.wait_for(lambda: any(len(p.poses) == 2 and convert.ns_from_time(p.header.stamp) > int(r["frame"]) *
+                           _frame_dt_ns(c) for p in c.poses), what="two bodies in the poses")
+    c.wait_for(lambda: [f"{m.ns}/{m.id}" for m in c.markers[-1].markers[1:]] == ["crate/1", "pot/1"],
+               what="markers in body order")
 
 
 def _frame_dt_ns(c) -> int:
@@ -204,7 +212,7 @@ BAD_REQUESTS = {
     4: (dict(scale=(0.1, -0.1, 0.1)), "scale must be positive"),
     5: (dict(type_=Marker.ARROW), "type ARROW"),
     6: (dict(type_=Marker.MESH_RESOURCE, mesh="file:///no/such/mesh.obj"), "no such file"),
-    7: (dict(type_=Marker.MESH_RESOURCE, mesh="GARBAGE"), ""),  # filled in by the test (a garbage file)
+    7: (dict(type_=Marker.MESH_RESOURCE, mesh="GARBAGE"), "garbage.obj"),  # a garbage file, made by the test
     8: (dict(frame="base_link"), "world frame"),
     9: (dict(text="density==3 static"), "text"),
     10: (dict(scale=(0.3, 0.3, 0.3), text="sphere_radius=0.002"), "spheres"),
@@ -225,13 +233,10 @@ def test_bad_requests_are_rejected_while_stepping_continues(setup):
         markers.append(marker(ns="bad", id_=k, pos=kwargs.pop("pos", (0.3, 0.15, 0.3)), **kwargs))
     f0 = c.frame()
     c.spawn.publish(MarkerArray(markers=markers))
-    bodies = _bodies(setup)
     for k, (_, reason) in BAD_REQUESTS.items():
         r = c.wait_result(f"bad/{k}")
         assert r["accepted"] == "false", (k, r)
-        assert r["reason"], (k, r)
-        if bodies or k not in (7, 10):  # 7 and 10 are refused by the World itself
-            assert reason.lower() in r["reason"].lower(), (k, r["reason"])
+        assert reason.lower() in r["reason"].lower(), (k, r["reason"])
     c.wait_for(lambda: c.frame() > f0 + 5, what="stepping to continue")
     assert len(c.poses[-1].poses) == n_bodies
     assert abs(c.clouds[-1].width - width) == 0
@@ -265,12 +270,12 @@ def test_sigint_finishes_the_recording_which_rosbags_decodes_and_resimulates(set
     from hetfluid_ros.cli.replay import compare_recordings, resimulate
 
     c, proc, mcap = setup["client"], setup["proc"], setup["mcap"]
-    if _bodies(setup):  # a body moving at the end makes the comparison meaningful
-        c.spawn.publish(MarkerArray(markers=[marker(Marker.SPHERE, ns="ball", id_=3, pos=(0.1, 0.15, 0.3),
-                                                    scale=(0.05,) * 3, text="vx=0.5")]))
-        c.wait_result("ball/3")
-        f = c.frame()
-        c.wait_for(lambda: c.frame() > f + 10, what="frames after the last spawn")
+    # a body moving at the end makes the comparison meaningful
+    c.spawn.publish(MarkerArray(markers=[marker(Marker.SPHERE, ns="ball", id_=3, pos=(0.1, 0.15, 0.3),
+                                                scale=(0.05,) * 3, text="vx=0.5")]))
+    c.wait_result("ball/3")
+    f = c.frame()
+    c.wait_for(lambda: c.frame() > f + 10, what="frames after the last spawn")
     c.proc = None  # exiting is expected from here on
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=WAIT_S) == 0, (setup["tmp"] / "node.log").read_text()
@@ -297,3 +302,42 @@ def test_sigint_finishes_the_recording_which_rosbags_decodes_and_resimulates(set
     diff = compare_recordings(mcap, out)
     assert diff["equal"], diff["message"]
     assert diff["compared"] > 20
+
+
+@pytest.mark.parametrize("args, reason", [
+    (["-p", "real_time_factor:=-1.0"], "real_time_factor"),
+    (["-p", "scene:=no_such_scene"], "no_such_scene"),
+    (["-p", "solver.eos:=ideal_gas"], "solver.eos: must be one of"),
+    (["-p", "device:=gpu7"], "device"),
+])
+def test_bad_startup_parameters_exit_with_a_reason(args, reason, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "hetfluid_ros.ros.node", "--ros-args", "-p", "device:=cpu", *args],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert reason in r.stderr, r.stderr
+
+
+def test_sigterm_also_leaves_a_complete_recording(tmp_path):
+    scene = tmp_path / "tiny.yaml"
+    scene.write_text(TINY_SCENE)
+    mcap, log_path = tmp_path / "term.mcap", tmp_path / "node.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "hetfluid_ros.ros.node", "--ros-args", "-p", f"scene:={scene}",
+                                 "-p", "device:=cpu", "-p", f"mcap.path:={mcap}", "-p", "real_time_factor:=0.0"],
+                                stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path)
+        try:
+            deadline = time.monotonic() + START_TIMEOUT_S
+            while "fluid particles on cpu" not in log_path.read_text() and time.monotonic() < deadline:
+                assert proc.poll() is None, log_path.read_text()
+                try:  # poll the log, bounded; returns at once if the node exits
+                    proc.wait(timeout=0.1)
+                except subprocess.TimeoutExpired:
+                    pass
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=WAIT_S) == 0, log_path.read_text()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    summary = mcap_read.read_metadata(mcap)["hetfluid.summary"]
+    topics = {t.topic: t.message_count for t in mcap_read.list_topics(mcap)}  # needs the summary section
+    assert topics["/hetfluid/bodies/poses"] == int(summary["frames"]) + 1

@@ -172,14 +172,9 @@ def test_outputs_skip_a_non_finite_frame(scene):
         build_outputs(runner, ["cloud"], OutputSettings())
 
 
-def _bodies_or_skip(runner):
-    if not runner.bodies:
-        pytest.skip("World has no rigid-body API in this tree yet")
-
-
 def test_spawn_requests_through_the_runner(scene):
     runner = SimRunner(build_world(scene, "cpu", max_spheres_per_body=2000), "world")
-    _bodies_or_skip(runner)
+    assert runner.bodies
     ok = runner.apply(SPAWN, MarkerArray(markers=[marker(ns="box", id_=1), marker(Marker.SPHERE, ns="ball", id_=2,
                                                                                    pos=(0.3, 0.15, 0.3))]))
     assert [r.accepted for r in ok] == [True, True], [r.reason for r in ok]
@@ -201,3 +196,12 @@ def test_spawn_requests_through_the_runner(scene):
     assert len(out["poses"].poses) == 1 and [m.ns for m in out["markers"].markers[1:]] == ["ball"]
     [r] = runner.apply(SPAWN, MarkerArray(markers=[marker(action=Marker.DELETEALL)]))
     assert r.accepted and runner.world.body_names() == []
+
+
+def test_request_stamps_stay_distinct_within_a_boundary(scene):
+    runner = SimRunner(build_world(scene, "cpu"), "world")
+    runner.step()
+    a, b, c = (runner.next_request_stamp_ns() for _ in range(3))  # e.g. three batches while paused
+    assert a < b < c and {s // runner.frame_dt_ns for s in (a, b, c)} == {1}
+    runner.step()
+    assert runner.next_request_stamp_ns() == 2 * runner.frame_dt_ns + 1

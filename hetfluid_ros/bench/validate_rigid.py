@@ -43,7 +43,7 @@ def water_level(x: np.ndarray, spacing: float, exclude_lo, exclude_hi) -> float:
     return float(top.mean() + 0.5 * spacing)
 
 
-def floating_draft(device: str, quick: bool, coupling: str) -> dict:
+def floating_draft(device: str, quick: bool, coupling: str, duration: float | None = None) -> dict:
     """Settle the floating_box scene and measure the box's mean draft over the last 40 %."""
     spacing = 0.02 if quick else 0.01
     scene = load_scene("floating_box", {"spacing": spacing, "coupling": coupling})
@@ -51,7 +51,7 @@ def floating_draft(device: str, quick: bool, coupling: str) -> dict:
     spec = scene.bodies[0]
     w_box, _, h_box = spec.size
     s = spec.density / scene.config.rest_density
-    duration = 1.5 if quick else 2.5
+    duration = duration or (2.0 if quick else 2.5)
     frames = max(1, round(duration / scene.config.frame_dt))
     drafts, tilts = [], []
     k_box = _body(world, "box")
@@ -143,6 +143,7 @@ def case_momentum(device: str, quick: bool) -> dict:
     scale = float(world.model.particle_mass * np.linalg.norm(world.velocities(), axis=1).sum()
                   + (a.mass * np.linalg.norm(a.v, axis=1)).sum())
     p0 = total_momentum(world)
+    v0 = a.v.copy()
     target_steps = 600 if quick else 2000
     drift, contacts = 0.0, 0
     while world.substeps_total < target_steps:
@@ -150,14 +151,16 @@ def case_momentum(device: str, quick: bool) -> dict:
         info = world.last_frame_info()
         contacts = max(contacts, info["active_bodies"])
         drift = max(drift, float(np.linalg.norm(total_momentum(world) - p0)) / scale)
-    return {"momentum_drift": drift, "steps": world.substeps_total, "momentum_scale": scale,
-            "max_active_bodies": contacts, "bound": 1e-5, "passed": drift < 1e-5}
+    dv = np.linalg.norm(world.rigid.arrays.v - v0, axis=1)  # proof that the bodies were hit
+    return {"momentum_drift": drift, "steps": world.substeps_total, "simulated_time": world.time,
+            "momentum_scale": scale, "max_active_bodies": contacts,
+            "body_speed_change": [float(x) for x in dv], "bound": 1e-5, "passed": drift < 1e-5}
 
 
 # -- stacking ----------------------------------------------------------------------------------------
-def case_stack(device: str, quick: bool) -> dict:
+def case_stack(device: str, quick: bool, duration: float | None = None) -> dict:
     """Five stacked boxes on the floor, sleeping off: largest tilt over 10 s (bound 2 deg)."""
-    duration = 3.0 if quick else 10.0
+    duration = duration or (3.0 if quick else 10.0)
     scene = load_scene("stack", {"sleep_time": 0.0})
     world = World(scene.finalize(device))
     tilt = [0.0]

@@ -194,8 +194,10 @@ class Canvas:
     def clear(self):
         self.rgb = np.empty((self.height, self.width, 3), np.uint8)
         self.rgb[:] = BACKGROUND
+        self.depth = np.full((self.height, self.width), -np.inf)
 
-    def splat(self, uv, depth, colors, radius_px: float):
+    def splat(self, uv, depth, colors, radius_px: float, depth_test: bool = False):
+        """Disks of ``radius_px``; with ``depth_test`` a pixel only takes a nearer point (z-buffer)."""
         if len(uv) == 0:
             return
         order = np.argsort(depth, kind="stable")  # far first, near drawn last
@@ -208,9 +210,13 @@ class Canvas:
         ix0 = np.round(px[:, 0]).astype(int)
         iy0 = self.height - 1 - np.round(px[:, 1]).astype(int)
         c8 = np.clip(cols, 0, 255).astype(np.uint8)
+        d_sorted = np.asarray(depth, float)[order]
         for dx, dy in offsets:
             ix, iy = ix0 + dx, iy0 + dy
             ok = (ix >= 0) & (ix < self.width) & (iy >= 0) & (iy < self.height)
+            if depth_test:
+                ok[ok] = d_sorted[ok] >= self.depth[iy[ok], ix[ok]]
+                self.depth[iy[ok], ix[ok]] = d_sorted[ok]
             self.rgb[iy[ok], ix[ok]] = c8[ok]  # later (nearer) points win: fancy assignment keeps the last
 
 
@@ -264,14 +270,14 @@ def render(path, out, view="xz", width=640, at_time=None, max_frames=48, fps=12.
     for k, (stamp, xyz, speed, markers) in enumerate(chosen):
         canvas.clear()
         uv, d = project(xyz, view)
-        body_pts = [marker_points(m, spacing * 0.5) for m in markers]
+        body_pts = [marker_points(m, spacing * 0.3) for m in markers]
         body_pts = np.concatenate(body_pts) if body_pts else np.zeros((0, 3))
         buv, bd = project(body_pts, view)
         # static geometry as a backdrop (a cut-away view: tank walls never hide the fluid), then
         # one depth-sorted pass so that bodies and fluid occlude each other correctly
         canvas.splat(s_uv, s_d, s_col, radius_px)
-        canvas.splat(np.concatenate([uv, buv]), np.concatenate([d, bd]),
-                     np.concatenate([speed_colors(speed, vmax), _shade(BODY_RGB, bd)]), radius_px)
+        canvas.splat(uv, d, speed_colors(speed, vmax), radius_px, depth_test=True)
+        canvas.splat(buv, bd, _shade(BODY_RGB, bd), max(1.0, 0.5 * radius_px), depth_test=True)
         if len(chosen) > 1:  # a progress bar instead of text
             bar = int(round((k + 1) / len(chosen) * (canvas.width - 1)))
             canvas.rgb[-3:, :bar] = (60, 60, 60)

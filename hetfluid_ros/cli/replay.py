@@ -29,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", help="recording (.mcap) written by the hetfluid node or hetfluid-sim --mcap")
     p.add_argument("--resimulate", action="store_true", help="re-run the simulation instead of republishing")
-    p.add_argument("--out", help="output recording of --resimulate (required with it)")
+    p.add_argument("--out", help="output recording of --resimulate (required with it); with --inputs-only and "
+                   "without --resimulate: write the requests and metadata only (an input bag) instead of publishing")
     p.add_argument("--device", help="device for --resimulate (default: the recording's)")
     p.add_argument("--frames", type=int, help="frames to resimulate (default: as many as recorded)")
     p.add_argument("--compare", action="store_true",
@@ -38,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inputs-only", action="store_true", help="republish only the request topics")
     p.add_argument("--topics", nargs="+", help="republish only these topics")
     p.add_argument("--wait", type=float, default=5.0,
-                   help="seconds to wait for subscribers of the request topics before republishing")
+                   help="seconds to wait for subscribers (of the request topics if any are replayed, else of any "
+                   "topic) before republishing (default 5)")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -64,6 +66,14 @@ def main(argv=None) -> int:
             diff = compare_recordings(args.input, args.out)
             print(diff["message"])
             return 0 if diff["equal"] else 1
+        return 0
+    if args.inputs_only and args.out:
+        try:
+            n = extract_inputs(args.input, args.out)
+        except (ValueError, KeyError, FileExistsError) as exc:
+            print(f"hetfluid-replay: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {n} requests and the run metadata to {args.out}")
         return 0
     if args.rate <= 0:
         print("hetfluid-replay: error: --rate must be positive", file=sys.stderr)
@@ -102,9 +112,10 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
                progress: bool = False) -> dict:
     """Re-run the recording's simulation with its requests at their recorded frames; see the module doc."""
     from ..io import convert
-    from ..ros.recording import OUTPUT_TOPICS, REQUEST_TOPICS, SessionRecorder
+    from ..ros.recording import OUTPUT_TOPICS, RESET, REQUEST_TOPICS, SessionRecorder
     from ..ros.runner import OutputSettings, SimRunner, build_outputs, build_world, due_outputs
     from ..sim.device import resolve_device
+    from ..sim.world import SimulationDiverged
 
     setup = recording_setup(in_path)
     meta, params, topics = setup["meta"], setup["parameters"], setup["topics"]
@@ -139,6 +150,7 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
                                requests=[k for k in REQUEST_TOPICS if k in topics])
     t0 = time.perf_counter()
     applied = 0
+    diverged = None
     try:
         def record(keys):
             for key, msg in build_outputs(runner, keys, settings).items():
@@ -148,21 +160,29 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
         queue = sorted(enumerate(requests), key=lambda e: (e[1][0], e[0]))
         q = 0
         while True:
-            j = 0
             while q < len(queue) and queue[q][1][0] <= runner.frame_index:
                 _, (frame, kind, msg) = queue[q]
                 if frame < runner.frame_index:
                     raise ValueError(f"request at frame {frame} lies before frame {runner.frame_index}")
                 results = runner.apply(kind, msg)
-                recorder.request(kind, msg, runner.request_stamp_ns(j))
+                if kind == RESET:
+                    diverged = None
+                recorder.request(kind, msg, runner.next_request_stamp_ns())
                 recorder.output("status", convert.diagnostic_array(
-                    runner.stamp_ns, [r.status(runner.stamp_ns) for r in results]), runner.stamp_ns)
-                j += 1
+                    runner.stamp_ns, [r.status() for r in results]), runner.stamp_ns)
                 q += 1
                 applied += 1
             if runner.frame_index >= frames:
                 break
-            runner.step()
+            if diverged is not None:  # as the node: no stepping until a reset (at this same frame)
+                if q < len(queue) and queue[q][1][0] == runner.frame_index:
+                    continue
+                break
+            try:
+                runner.step()
+            except SimulationDiverged as exc:
+                diverged = str(exc)
+                continue
             record(due_outputs(settings, runner.frame_index, runner.frame_dt))
             if progress and (runner.frame_index % 30 == 0 or runner.frame_index == frames):
                 print(f"\r  frame {runner.frame_index}/{frames}", end="", flush=True)
@@ -170,7 +190,7 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
             print()
     finally:
         recorder.close({"frames": runner.frame_index, "sim_time_s": runner.sim_time,
-                        "requests_recorded": recorder.requests_recorded, "error": ""})
+                        "requests_recorded": recorder.requests_recorded, "error": diverged or ""})
     return {"frames": runner.frame_index, "requests": applied, "device": str(dev),
             "wall_s": time.perf_counter() - t0}
 
@@ -207,6 +227,28 @@ def compare_recordings(a, b) -> dict:
     if out["equal"]:
         out["message"] = f"identical: {out['compared']} pose and cloud messages compared bit for bit"
     return out
+
+
+def extract_inputs(in_path, out_path) -> int:
+    """Write an input-only recording: IN's metadata and its request messages at their log times."""
+    from ..ros.recording import REQUEST_TOPICS, SessionRecorder
+
+    setup = recording_setup(in_path)
+    topics, meta = setup["topics"], dict(setup["meta"])
+    if Path(out_path).exists():
+        raise FileExistsError(f"{out_path} exists; refusing to overwrite it")
+    kinds = [k for k in REQUEST_TOPICS if k in topics]
+    kind_of = {topics[k]: k for k in kinds}
+    meta["inputs_from"] = str(in_path)
+    rec = SessionRecorder(out_path, topics, meta, outputs=(), requests=kinds)
+    n = 0
+    try:
+        for m in mcap_read.iter_messages(in_path, list(kind_of)):
+            rec.request(kind_of[m.topic], m.message, m.log_time_ns)
+            n += 1
+    finally:
+        rec.close(setup["summary"] or None)
+    return n
 
 
 # -- republishing --------------------------------------------------------------------------------
@@ -252,10 +294,14 @@ def republish(path, rate: float = 1.0, inputs_only: bool = False, topics=None, w
                 continue
             qos = infos[t].offered_qos[0] if infos[t].offered_qos else QoSProfile(depth=10)
             pubs[t] = node.create_publisher(msg_defs.message_class(infos[t].type_name), t, qos)
+        # a fresh publisher drops what it sends before discovery: wait (bounded) for the node's
+        # request subscriptions, or else for anyone to listen to any of the replayed topics
         wait_for = [t for t in pubs if t in request_topics]
         deadline = time.monotonic() + wait_s
-        while wait_for and time.monotonic() < deadline and not stop.is_set():
-            if all(pubs[t].get_subscription_count() > 0 for t in wait_for):
+        while pubs and time.monotonic() < deadline and not stop.is_set():
+            if wait_for and all(pubs[t].get_subscription_count() > 0 for t in wait_for):
+                break
+            if not wait_for and any(p.get_subscription_count() > 0 for p in pubs.values()):
                 break
             rclpy.spin_once(node, timeout_sec=0.05)
         for t, c in clients.items():

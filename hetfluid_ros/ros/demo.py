@@ -22,6 +22,9 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+# On a CPU the demo trades resolution and contact stiffness for time (about a minute on two cores):
+# stiff DEM contacts need ~300 substeps a frame at the scene's settings (dt <= t_c / contact_steps).
+CPU_OVERRIDES = {"solver.spacing": 0.025, "solver.contact_stiffness": 2000.0, "solver.contact_steps": 8.0}
 TEAPOT = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "teapot.obj"
 _S45 = math.sqrt(0.5)
 
@@ -55,22 +58,27 @@ def spawn_plan(with_mesh: bool = True) -> list[tuple[float, MarkerArray]]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="hetfluid-demo", description=__doc__)
     p.add_argument("--out", default="out", help="output folder (default out/)")
-    p.add_argument("--duration", type=float, help="simulated seconds (default 2.5 on CPU, 6 on a GPU)")
+    p.add_argument("--duration", type=float, help="simulated seconds (default 3 on CPU, 6 on a GPU)")
     p.add_argument("--device", default="auto")
+    p.add_argument("--no-mesh", action="store_true", help="primitives only (portable recordings: no mesh file path)")
+    p.add_argument("--full", action="store_true", help="on a CPU too: the scene's own resolution and contacts (slow)")
     p.add_argument("--cloud-rate", type=float, default=15.0, help="recorded cloud rate [Hz of simulated time]")
     args = p.parse_args(argv)
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.qos import QoSProfile
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import QoSProfile, qos_profile_sensor_data
+    from sensor_msgs.msg import PointCloud2
     from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import SetBool
 
     from ..cli.render import render
     from ..io import convert
     from ..sim.device import resolve_device
 
     device = resolve_device(args.device)
-    duration = args.duration or (2.5 if device == "cpu" else 6.0)
+    duration = args.duration or (3.0 if device == "cpu" else 6.0)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "demo.mcap"
@@ -78,20 +86,28 @@ def main(argv=None) -> int:
         f.unlink(missing_ok=True)
     cmd = [sys.executable, "-m", "hetfluid_ros.ros.node", "--ros-args", "-p", "scene:=demo", "-p", f"device:={device}",
            "-p", f"duration:={duration}", "-p", "real_time_factor:=0.0", "-p", f"mcap.path:={mcap}",
-           "-p", f"publish.cloud_rate:={args.cloud_rate}", "-p", "publish.status_rate:=1.0", "-p", "publish_clock:=true"]
+           "-p", f"publish.cloud_rate:={args.cloud_rate}", "-p", "publish.status_rate:=1.0", "-p", "publish_clock:=true",
+           "-p", "start_paused:=true"]  # resumed once this script's publisher is matched: exact spawn times
+    overrides = CPU_OVERRIDES if device == "cpu" and not args.full else {}
+    for name, value in overrides.items():
+        cmd += ["-p", f"{name}:={value}"]
     print(f"demo: scene 'demo' on {device} for {duration:g} s of simulated time "
           f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}); recording {mcap}")
+    if overrides:
+        print("demo: CPU run with " + ", ".join(f"{k}={v}" for k, v in overrides.items()) + " (--full: the scene's own)")
     t0 = time.monotonic()
     node_proc = subprocess.Popen(cmd)
     rclpy.init()
     client = rclpy.create_node("hetfluid_demo_spawner")
-    status = {"sim_time": -1.0, "values": {}}
+    status = {"sim_time": -1.0, "values": {}, "history": []}
 
     def on_status(msg):
         for st in msg.status:
             if st.name == "hetfluid: simulation":
                 v = convert.diagnostic_values(st)
                 status["values"] = v
+                if float(v["frames_per_s"]) > 0:
+                    status["history"].append(v)
                 print(f"  t={float(v['sim_time_s']):5.2f} s  {float(v['steps_per_s']):7.1f} steps/s  "
                       f"{float(v['frames_per_s']):5.1f} frames/s  rtf {float(v['real_time_factor']):.3f}  "
                       f"{v['fluid_particles']} particles  {v['bodies']} bodies ({v['active_bodies']} active)",
@@ -102,18 +118,27 @@ def main(argv=None) -> int:
     def on_clock(msg):
         status["sim_time"] = convert.ns_from_time(msg.clock) / 1e9
 
+    received = {"cloud": [], "poses": []}  # wall arrival times, for the publish rates a subscriber sees
+    client.create_subscription(PointCloud2, "/hetfluid/fluid/points",
+                               lambda _m: received["cloud"].append(time.monotonic()), qos_profile_sensor_data)
+    client.create_subscription(PoseArray, "/hetfluid/bodies/poses",
+                               lambda _m: received["poses"].append(time.monotonic()), QoSProfile(depth=10))
     client.create_subscription(DiagnosticArray, "/hetfluid/status", on_status, QoSProfile(depth=100))
     client.create_subscription(Clock, "/clock", on_clock, QoSProfile(depth=10))
     spawn = client.create_publisher(MarkerArray, "/hetfluid/spawn", QoSProfile(depth=100))
-    plan = spawn_plan()
+    pause = client.create_client(SetBool, "/hetfluid/pause")
+    plan = spawn_plan(with_mesh=not args.no_mesh)
     code = 0
+    started = False
     try:
         while node_proc.poll() is None:
             rclpy.spin_once(client, timeout_sec=0.05)
-            # at the planned simulated times (from /clock), once the node listens
-            if plan and spawn.get_subscription_count() > 0:
-                while plan and plan[0][0] <= status["sim_time"]:
-                    spawn.publish(plan.pop(0)[1])
+            if not started and spawn.get_subscription_count() > 0 and pause.service_is_ready():
+                pause.call_async(SetBool.Request(data=False))  # the node starts paused
+                started = True
+            # at the planned simulated times (from /clock)
+            while started and plan and plan[0][0] <= status["sim_time"]:
+                spawn.publish(plan.pop(0)[1])
         code = node_proc.returncode
     except KeyboardInterrupt:
         node_proc.send_signal(signal.SIGINT)
@@ -129,16 +154,22 @@ def main(argv=None) -> int:
     print(f"demo: node finished in {wall:.1f} s wall; rendering")
     render(mcap, out / "demo.png", view="iso", width=800)
     render(mcap, out / "demo.gif", view="iso", width=480, max_frames=60)
-    v = status["values"]
     print("\nOpen:")
     print(f"  {out / 'demo.png'}  and  {out / 'demo.gif'}   (rendered from the recording)")
     print(f"  {mcap}   in Foxglove Studio (File > Open), or: ros2 bag play {mcap}")
     print(f"  hetfluid-replay {mcap}                       # republish at recorded pace (RViz: fixed frame 'world')")
     print(f"  hetfluid-replay {mcap} --resimulate --out {out / 'resim.mcap'} --compare   # bit-for-bit rerun")
-    if v:
-        print(f"Last status: {float(v['steps_per_s']):.1f} steps/s, {float(v['frames_per_s']):.2f} frames/s, "
-              f"real-time factor {float(v['real_time_factor']):.3f}, {v['fluid_particles']} particles, "
-              f"{v['bodies']} bodies on {v['device']}")
+    hist = status["history"]
+    if hist:
+        mean = lambda key: sum(float(h[key]) for h in hist) / len(hist)  # noqa: E731
+        last = hist[-1]
+        print(f"Measured (mean of {len(hist)} status periods): {mean('steps_per_s'):.1f} steps/s, "
+              f"{mean('frames_per_s'):.2f} frames/s, real-time factor {mean('real_time_factor'):.3f}; "
+              f"{last['fluid_particles']} particles, {last['bodies']} bodies on {last['device']}")
+    for key, label in (("cloud", "~/fluid/points"), ("poses", "~/bodies/poses")):
+        t = received[key]
+        if len(t) > 1:
+            print(f"Received {len(t)} {label} messages at {(len(t) - 1) / (t[-1] - t[0]):.2f} Hz (wall)")
     return 0
 
 

@@ -113,7 +113,7 @@ class HetfluidNode(Node):
                 "bodies_available": self.runner.bodies,
                 "node": self.get_fully_qualified_name(), "started_wall": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                                         time.gmtime())},
-                qos={k: OUTPUT_TOPICS[k][2] for k in OUTPUT_TOPICS})
+                qos={k: pub.qos_profile for k, pub in self._pubs.items()})  # as offered, overrides included
             self.get_logger().info(f"recording to {mcap_path}")
 
         # simulation thread
@@ -195,6 +195,12 @@ class HetfluidNode(Node):
         with self._lock:
             was = self.paused
             self.paused = bool(request.data)
+            stale = [] if self.paused else self._step_requests[:]
+            if not self.paused:
+                self._step_requests.clear()
+        for cmd in stale:  # a ~/step still waiting when stepping resumed
+            cmd.results[:] = [False, "resumed before the step was taken"]
+            cmd.done.set()
         self._wake.set()
         response.success = True
         response.message = f"{'paused' if request.data else 'running'} (was {'paused' if was else 'running'}) " \
@@ -239,7 +245,13 @@ class HetfluidNode(Node):
                     self._wake.clear()
                     pace_wall, pace_sim = time.perf_counter(), runner.sim_time
                     continue
-                if self.error is not None:  # diverged: wait for ~/reset
+                if self.error is not None:  # diverged: keep reporting, wait for ~/reset
+                    if step_cmd:
+                        step_cmd.results[:] = [False, f"diverged, call ~/reset first: {self.error}"]
+                        step_cmd.done.set()
+                    if time.perf_counter() - last_status >= self.status_period:
+                        self._publish_status(meter.take(), "diverged; waiting for ~/reset", level="error")
+                        last_status = time.perf_counter()
                     self._wake.wait(0.05)
                     self._wake.clear()
                     continue
@@ -289,15 +301,13 @@ class HetfluidNode(Node):
 
     def _apply_commands(self) -> bool:
         applied = False
-        j = 0
         while True:
             try:
                 cmd = self._commands.get_nowait()
             except queue.Empty:
                 return applied
             runner = self.runner
-            stamp = runner.request_stamp_ns(j)
-            j += 1
+            stamp = runner.next_request_stamp_ns()
             cmd.results = runner.apply(cmd.kind, cmd.msg)
             applied = True
             if cmd.kind == RESET:
@@ -309,7 +319,7 @@ class HetfluidNode(Node):
                     self.get_logger().info(f"{r.kind} {r.action} {r.target}: accepted: {r.reason}")
                 else:
                     self.get_logger().warning(f"{r.kind} {r.action} {r.target}: rejected: {r.reason}")
-            self._emit("status", convert.diagnostic_array(runner.stamp_ns, [r.status(runner.stamp_ns)
+            self._emit("status", convert.diagnostic_array(runner.stamp_ns, [r.status()
                                                                              for r in cmd.results]))
             if cmd.done is not None:
                 cmd.done.set()
@@ -369,7 +379,7 @@ def main(args=None) -> int:
     try:
         try:
             node = HetfluidNode()
-        except (SceneError, ValueError, rclpy.exceptions.ParameterException) as exc:
+        except (SceneError, ValueError, OSError, rclpy.exceptions.ParameterException) as exc:
             print(f"hetfluid_node: error: {exc}", file=sys.stderr)
             return 2
         executor = SingleThreadedExecutor()

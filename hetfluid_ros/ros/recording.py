@@ -16,7 +16,10 @@ from pathlib import Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from ..io.mcap_log import McapRecorder
-from .runner import FLUID_ADD, RESET, SPAWN
+
+# request kinds (ros.runner uses the same names; defined here so that reading a recording's layout
+# does not import the simulation, and with it Warp)
+SPAWN, FLUID_ADD, RESET = "spawn", "fluid_add", "reset"
 
 METADATA_NAME = "hetfluid"
 SUMMARY_NAME = "hetfluid.summary"

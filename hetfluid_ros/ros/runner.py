@@ -3,7 +3,7 @@
 No rclpy Node here. The node drives a :class:`SimRunner` from its simulation thread; the
 resimulator (``hetfluid-replay --resimulate``) drives one from a recording. Both apply the same
 request messages through :meth:`SimRunner.apply` at the same frame index and build their outputs
-with :class:`OutputSchedule` + :func:`build_outputs`, which is what makes a resimulation
+with :func:`due_outputs` + :func:`build_outputs`, which is what makes a resimulation
 reproduce a live run bit for bit on one device.
 
 Timeline: ``frame_index`` counts the frames stepped since start and never goes back (``~/reset``
@@ -25,8 +25,8 @@ from ..io import convert
 from ..sim.scenes import Scene
 from ..sim.world import FrameStats, World
 from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_fluid_marker, parse_spawn_marker
+from .recording import FLUID_ADD, RESET, SPAWN
 
-SPAWN, FLUID_ADD, RESET = "spawn", "fluid_add", "reset"
 COMMAND_KINDS = (SPAWN, FLUID_ADD, RESET)
 """Request kinds; their topics are ``~/spawn`` (MarkerArray), ``~/fluid/add`` (Marker), ``~/reset`` (the
 service; recorded as std_msgs/Empty on the service's name)."""
@@ -50,7 +50,7 @@ class RequestResult:
     frame: int  # frame_index at the boundary where it was applied (it affects frame + 1 onwards)
     sim_time: float  # timeline time of that boundary [s]
 
-    def status(self, stamp_ns: int):
+    def status(self):
         name = f"hetfluid: request {self.kind} {self.action} {self.target}"
         msg = ("accepted: " if self.accepted else "rejected: ") + self.reason
         return convert.diagnostic_status(name, "ok" if self.accepted else "error", msg, {
@@ -79,6 +79,7 @@ class SimRunner:
         self.frame_index = 0
         self.bodies = bodies_supported(world)
         self.last_stats: FrameStats | None = None
+        self._requests_here = 0  # requests applied at the current boundary
 
     # -- time -------------------------------------------------------------------------------------
     @property
@@ -93,6 +94,13 @@ class SimRunner:
     def request_stamp_ns(self, j: int) -> int:
         """Log time of the j-th request applied at the current boundary (see the module docstring)."""
         return self.stamp_ns + 1 + j
+
+    def next_request_stamp_ns(self) -> int:
+        """Log time for the next request applied at this boundary: distinct and increasing, also when
+        requests arrive in several batches at one boundary (while paused, or after a divergence)."""
+        stamp = self.request_stamp_ns(self._requests_here)
+        self._requests_here += 1
+        return stamp
 
     def frame_of_log_time(self, log_time_ns: int) -> int:
         return int(log_time_ns) // self.frame_dt_ns
@@ -157,6 +165,7 @@ class SimRunner:
         """One output frame (raises SimulationDiverged like World.step_frame)."""
         stats = self.world.step_frame()
         self.frame_index += 1
+        self._requests_here = 0
         self.last_stats = stats
         return stats
 

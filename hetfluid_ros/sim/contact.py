@@ -4,7 +4,10 @@ Normal force: linear spring-dashpot on the overlap delta = r_i + r_j - |x_i - x_
 ``F_n = k delta - c v_n`` with ``c = 2 zeta sqrt(k m_eff)`` and
 ``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` (restitution e of the pair: the smaller of the two).
 The force is not clamped at zero, so a free contact has exactly the analytic restitution and
-duration ``t_c = pi / omega_d`` (separation at zero overlap).
+duration ``t_c = pi / omega_d`` (separation at zero overlap). While a pair separates, the push
+is capped so that it cannot raise their normal separation speed above ``max_separation_speed``
+within one substep (``F_n <= m_eff (v_max - v_n) / dt``): bodies spawned deep inside each other
+come apart at that speed instead of exploding; rebounds slower than v_max are unaffected.
 
 Tangential force: viscously regularised Coulomb friction, ``F_t = -min(mu F_n+, c_t |v_t|) t``
 with ``c_t = 2 sqrt(k m_eff)`` (critical damping of the pair) and t the slip direction at the
@@ -31,7 +34,8 @@ def restitution_zeta(e: float):
 
 @wp.func
 def dem_pair_force(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3,
-                   vj: wp.vec3, wj: wp.vec3, m_eff: float, k: float, e: float, mu: float):
+                   vj: wp.vec3, wj: wp.vec3, m_eff: float, k: float, e: float, mu: float,
+                   max_sep: float, inv_dt: float):
     """Force on sphere i [N] from sphere j; d = x_i - x_j, v/w centre and body angular velocities.
 
     Returns vec3 zero when the spheres do not overlap.
@@ -49,6 +53,8 @@ def dem_pair_force(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, w
     root = wp.sqrt(k * m_eff)
     c = 2.0 * restitution_zeta(e) * root
     fn = k * delta - c * vn
+    if fn > 0.0 and vn > 0.0:
+        fn = wp.min(fn, wp.max(m_eff * (max_sep - vn) * inv_dt, 0.0))
     f = fn * n
     vt = v_rel - vn * n
     vt_len = wp.length(vt)
@@ -63,7 +69,7 @@ def compute_sphere_contacts(
         rigid_grid: wp.uint64, sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3),
         sphere_body: wp.array(dtype=int), sphere_w: wp.array(dtype=wp.vec3), body_radius: wp.array(dtype=float),
         body_sphere_mass: wp.array(dtype=float), body_restitution: wp.array(dtype=float),
-        body_friction: wp.array(dtype=float), rigid_reach: float, k: float,
+        body_friction: wp.array(dtype=float), rigid_reach: float, k: float, max_sep: float, inv_dt: float,
         static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
         has_static: int, static_reach: float,
         fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
@@ -93,7 +99,7 @@ def compute_sphere_contacts(
             if dist < ri + rj:
                 mj = body_sphere_mass[bj]
                 fij = dem_pair_force(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], mi * mj / (mi + mj), k,
-                                     wp.min(ei, body_restitution[bj]), wp.min(mui, body_friction[bj]))
+                                     wp.min(ei, body_restitution[bj]), wp.min(mui, body_friction[bj]), max_sep, inv_dt)
                 f += fij
                 t += wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij)
     if has_static:
@@ -103,7 +109,7 @@ def compute_sphere_contacts(
             dist = wp.length(d)
             rj = static_r[j]
             if dist < ri + rj:
-                fij = dem_pair_force(d, dist, ri, rj, vi, wi, zero, zero, mi, k, ei, mui)
+                fij = dem_pair_force(d, dist, ri, rj, vi, wi, zero, zero, mi, k, ei, mui, max_sep, inv_dt)
                 f += fij
                 t += wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij)
     if has_fluid:
@@ -114,7 +120,7 @@ def compute_sphere_contacts(
             if dist < ri + fluid_radius:
                 m_eff = mi * fluid_mass / (mi + fluid_mass)
                 fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
-                                     m_eff * fluid_omega2, ei, 0.0)
+                                     m_eff * fluid_omega2, ei, 0.0, max_sep, inv_dt)
                 f += fij
                 t += wp.cross((-(ri - 0.5 * ((ri + fluid_radius) - dist)) / dist) * d, fij)
     force_out[s] = f

@@ -24,6 +24,9 @@ from .fluid import equation_of_state
 from .kernels import poly6, spiky_grad, viscosity_laplacian
 
 
+PRESSURE_FACTOR = wp.constant(float(__import__("os").environ.get("HF_PF", "1.0")))
+
+
 @wp.func
 def moving_boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float, v_rel: wp.vec3,
                                psi_b: float, mass: float, mu: float, h: float, grad_correction: float,
@@ -32,7 +35,7 @@ def moving_boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float
     if dist >= h or dist <= 0.0:
         return wp.vec3(0.0)
     inv_r2 = 1.0 / (rho_i * rho_i)
-    f = -(grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
+    f = -(PRESSURE_FACTOR * grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
     f -= (mass * mu * psi_b * inv_r2 * viscosity_laplacian(dist, h)) * v_rel
     f += mass * wall_contact_accel(r, dist, v_rel, contact_range, contact_k, contact_c)
     return f
@@ -107,7 +110,8 @@ def add_dem_fluid_accel(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp
                         sphere_body: wp.array(dtype=int), sphere_w: wp.array(dtype=wp.vec3),
                         body_radius: wp.array(dtype=float), body_sphere_mass: wp.array(dtype=float),
                         body_restitution: wp.array(dtype=float), rigid_reach: float, fluid_radius: float,
-                        fluid_mass: float, fluid_omega2: float, a: wp.array(dtype=wp.vec3)):
+                        fluid_mass: float, fluid_omega2: float, max_sep: float, inv_dt: float,
+                        a: wp.array(dtype=wp.vec3)):
     """'dem' coupling, fluid side: add the body spheres' spring-dashpot push [m/s^2]."""
     tid = wp.tid()
     i = wp.hash_grid_point_id(fluid_grid, tid)
@@ -126,5 +130,5 @@ def add_dem_fluid_accel(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp
             ms = body_sphere_mass[b]
             m_eff = ms * fluid_mass / (ms + fluid_mass)
             f += dem_pair_force(d, dist, fluid_radius, rs, vi, zero, sv[s], sphere_w[s], m_eff,
-                                m_eff * fluid_omega2, body_restitution[b], 0.0)
+                                m_eff * fluid_omega2, body_restitution[b], 0.0, max_sep, inv_dt)
     a[i] = a[i] + f / fluid_mass

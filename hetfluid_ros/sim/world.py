@@ -139,20 +139,32 @@ class World:
 
     def _substep(self, dt: float) -> None:
         rigid = self.rigid
-        rigid.pre_fluid()
+        rigid.pre_fluid(dt)
         if self.state.count:
             self.solver.evaluate(self.state, hooks=rigid)
         rigid.post_fluid(self.solver, self.state, dt)
         self.solver.integrate(self.state, dt)
 
     def _sync_boundary(self) -> None:
+        """Apply body edits: repack, swap the static boundary, remove fluid inside new bodies."""
         self.rigid.pack()
+        if self.rigid.carve_pending:
+            names, self.rigid.carve_pending = self.rigid.carve_pending, []
+            if self.state.count:
+                x = self.positions()
+                keep = ~self.rigid.inside(x.astype(np.float64), names)
+                if not keep.all():
+                    self._replace_state(x[keep], self.velocities()[keep], refresh=False)
         if self.solver.boundary is not self.rigid.fluid_boundary:
             self.solver.boundary = self.rigid.fluid_boundary
 
     # -- rigid bodies (applied between frames) ---------------------------------------------------
     def add_body(self, spec: BodySpec) -> None:
         """Add a body, or replace the body of the same name (it restarts from ``spec``).
+
+        Fluid particles inside the new body's volume are removed at the start of the next frame
+        (the body displaces them; a body spawned overlapping another body is pushed out by the
+        contact springs, capped at ``max_separation_speed``).
 
         Raises ValueError with the reason: not a BodySpec, a bad mesh (rigid.MeshError), or more
         spheres than :attr:`max_spheres_per_body`.
@@ -233,10 +245,11 @@ class World:
         self._replace_state(self.model.initial_fluid_positions, self.model.initial_fluid_velocities)
         self.time, self.frame, self.substeps_total, self.dt_scale = 0.0, 0, 0, 1.0
 
-    def _replace_state(self, positions, velocities) -> None:
+    def _replace_state(self, positions, velocities, refresh: bool = True) -> None:
         self.state = State.from_numpy(positions, velocities, self.model.device)
         self._snapshot = State(self.state.count, self.model.device)
-        self.refresh_fields()
+        if refresh:
+            self.refresh_fields()
 
     # -- diagnostics --------------------------------------------------------------------------
     def refresh_fields(self) -> None:
@@ -245,7 +258,7 @@ class World:
         if self.rigid.arrays.n and self.state.count:
             self.rigid.begin_frame(self.model.config.frame_dt, self.state.x.numpy(), self._last_speed,
                                    all_active=True)
-            self.rigid.pre_fluid()
+            self.rigid.pre_fluid(self.model.config.frame_dt)
             self.solver.evaluate(self.state, hooks=self.rigid)
         else:
             self.solver.evaluate(self.state)

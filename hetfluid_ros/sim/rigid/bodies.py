@@ -53,6 +53,9 @@ class BodyShape:
     samples: np.ndarray
     sample_radius: float
     bound_radius: float
+    box_center: np.ndarray  # (3,) centre [m] of the body-frame box holding all spheres and samples
+    box_half: np.ndarray  # (3,) its half extents [m]
+    sample_psi: np.ndarray  # (b,) boundary volume of each sample as a mass [kg] per unit rest density
 
     @property
     def com_in_source(self) -> np.ndarray:
@@ -91,15 +94,39 @@ def body_shape(spec: BodySpec, radius: float, spacing: float, kernel_radius: flo
     if with_samples:
         lattice = spheres_from_shape(spec.shape, 0.5 * spacing, spec.density, **params)
         src = np.asarray(lattice.centers) + lattice.com_in_source
-        samples = shell_points(src, spacing, kernel_radius) - spheres.com_in_source
+        samples = shell_points(src, spacing, SHELL_DEPTH * spacing) - spheres.com_in_source
     reach = np.linalg.norm(spheres.centers, axis=1).max() + radius
+    lo, hi = np.asarray(spheres.centers).min(axis=0) - radius, np.asarray(spheres.centers).max(axis=0) + radius
     if len(samples):
         reach = max(reach, float(np.linalg.norm(samples, axis=1).max()) + 0.5 * spacing)
-    shape = BodyShape(spheres, samples, 0.5 * spacing, float(reach))
+        lo = np.minimum(lo, samples.min(axis=0) - 0.5 * spacing)
+        hi = np.maximum(hi, samples.max(axis=0) + 0.5 * spacing)
+    psi = sample_psi(samples, spacing, kernel_radius) if len(samples) else np.zeros(0)
+    shape = BodyShape(spheres, samples, 0.5 * spacing, float(reach), 0.5 * (lo + hi), 0.5 * (hi - lo), psi)
     if len(_SHAPE_CACHE) >= _SHAPE_CACHE_LIMIT:
         _SHAPE_CACHE.clear()
     _SHAPE_CACHE[key] = shape
     return shape
+
+
+import os as _os
+
+SHELL_DEPTH = float(_os.environ.get("HF_SHELL", "2.0"))  # boundary sample shell thickness [spacings]
+PSI_MODE = _os.environ.get("HF_PSI", "lattice")
+
+
+def sample_psi(samples: np.ndarray, spacing: float, h: float) -> np.ndarray:
+    """Boundary volume per sample per unit rest density [m^3]: Akinci's 1/sum_k W_bk over the
+    body's own samples ('akinci') or the lattice cell volume ('lattice')."""
+    from ..kernels import lattice_poly6_sum, poly6_np
+
+    if PSI_MODE == "lattice":
+        return np.full(len(samples), 1.0 / lattice_poly6_sum(spacing, h))
+    out = np.empty(len(samples))
+    for i0 in range(0, len(samples), 512):
+        d = np.linalg.norm(samples[i0:i0 + 512, None, :] - samples[None, :, :], axis=2)
+        out[i0:i0 + 512] = 1.0 / poly6_np(d, h).sum(axis=1)
+    return out
 
 
 def shell_points(points: np.ndarray, spacing: float, depth: float) -> np.ndarray:
@@ -160,14 +187,24 @@ class BodyArrays:
         self.sample_count = np.array([len(sh.samples) for sh in shapes], dtype=np.int64)
         self.sample_start = np.cumsum(self.sample_count) - self.sample_count
         self.bound_radius = np.array([sh.bound_radius for sh in shapes], dtype=np.float64)
+        self.box_center = np.array([sh.box_center for sh in shapes], dtype=np.float64).reshape(n, 3)
+        self.box_half = np.array([sh.box_half for sh in shapes], dtype=np.float64).reshape(n, 3)
         self.restitution = np.array([sp.restitution for sp in specs], dtype=np.float64)
         self.friction = np.array([sp.friction for sp in specs], dtype=np.float64)
         self.sphere_local = (np.concatenate([sh.spheres.centers for sh in shapes]) if n else np.zeros((0, 3)))
         self.sample_local = (np.concatenate([sh.samples for sh in shapes]) if n else np.zeros((0, 3)))
+        self.sample_psi = (np.concatenate([sh.sample_psi for sh in shapes]) if n else np.zeros(0))
         self.sphere_local = np.ascontiguousarray(self.sphere_local, dtype=np.float64).reshape(-1, 3)
         self.sample_local = np.ascontiguousarray(self.sample_local, dtype=np.float64).reshape(-1, 3)
         self.rest_time = np.zeros(n)  # [s] resting on static geometry without interruption
         self.asleep = np.zeros(n, dtype=bool)
+
+    def world_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """World AABBs (lo, hi), (n, 3) [m], of each body's oriented body-frame box."""
+        r = quat_to_matrix_np(self.q)
+        center = self.x + _matvec(r, self.box_center)
+        half = np.einsum("nij,nj->ni", np.abs(r), self.box_half)
+        return center - half, center + half
 
     def state_of(self, name: str) -> tuple:
         k = self.index[name]

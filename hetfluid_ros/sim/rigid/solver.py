@@ -91,6 +91,8 @@ class RigidSolver:
             self.static_hash = SpatialHash(model.h, self.device)
         self.fluid_boundary = BoundarySet.from_model(model)
         self._cpu_bad = 0
+        self.dt = 1.0
+        self.carve_pending: list = []  # bodies added since the last frame: fluid inside them is removed
         self._active = np.zeros(0, np.int64)
         self._free = np.zeros(0, np.int64)
         self._flags = np.zeros(0, np.uint8)
@@ -112,6 +114,7 @@ class RigidSolver:
         if not spec.static:
             self._fresh.add(spec.name)
         self._dirty = True
+        self.carve_pending.append(spec.name)
 
     def remove(self, name: str) -> bool:
         rec = self.records.pop(name, None)
@@ -188,6 +191,53 @@ class RigidSolver:
                                                    np.ones(len(extra)))
         self._static_dirty = False
 
+    def inside(self, points: np.ndarray, names) -> np.ndarray:
+        """(n,) bool: which ``points`` ((n,3) [m]) lie in the volume of one of the bodies ``names``.
+
+        The volume is the union of the bodies' lattice cells (cubes of side 2r about each
+        sphere), grown by 0.4 fluid spacings so no fluid particle is left closer to a surface
+        than a rest-spacing neighbour would be.
+        """
+        a = self.pack()
+        out = np.zeros(len(points), dtype=bool)
+        grow = 0.4 * self.config.spacing
+        for name in names:
+            rec = self.records.get(name)
+            if rec is None or len(points) == 0:
+                continue
+            spec, shape = rec
+            if spec.static:
+                q = np.asarray(spec.orientation, np.float64)
+                com = np.asarray(spec.position, np.float64) + rotate_np(q[None], shape.com_in_source[None])[0]
+            else:
+                q, com = a.q[a.index[name]], a.x[a.index[name]]
+            r = quat_to_matrix_np(q[None])[0]
+            local = (points - com) @ r  # world -> body frame
+            centers = np.asarray(shape.spheres.centers)
+            radius = shape.spheres.radius
+            lo, hi = centers.min(axis=0) - radius - grow, centers.max(axis=0) + radius + grow
+            cand = np.flatnonzero(np.all((local >= lo) & (local <= hi), axis=1))
+            if len(cand) == 0:
+                continue
+            step = 2.0 * radius
+            origin = centers.min(axis=0)
+            keys = np.round((centers - origin) / step).astype(np.int64)
+            dims = keys.max(axis=0) + 3
+            occupied = np.zeros(tuple(dims), dtype=bool)
+            occupied[tuple((keys + 1).T)] = True
+            rel = (local[cand] - origin) / step
+            hit = np.zeros(len(cand), dtype=bool)
+            base = np.floor(rel).astype(np.int64)
+            for o in np.ndindex(2, 2, 2):
+                idx = base + np.array(o)
+                ok = np.all((idx >= -1) & (idx <= dims - 2), axis=1)
+                cell = np.zeros(len(cand), dtype=bool)
+                cell[ok] = occupied[tuple((idx[ok] + 1).T)]
+                near = np.abs(rel - idx).max(axis=1) * step <= radius + grow
+                hit |= cell & near
+            out[cand[hit]] = True
+        return out
+
     def static_sphere_positions(self) -> dict:
         """World centres [m] of each static body's spheres, by name."""
         out = {}
@@ -223,12 +273,13 @@ class RigidSolver:
         g = float(np.linalg.norm(self.gravity))
         speed = np.sqrt((a.v * a.v).sum(axis=1))
         margin = 1.5 * (speed * frame_dt + 0.5 * g * frame_dt * frame_dt) + 1e-6
-        reach = (a.bound_radius + margin)[:, None]
+        box_lo, box_hi = a.world_boxes()
+        margin = margin[:, None]
         occupancy = None
         if fluid_positions is not None and len(fluid_positions):
             pad = self.model.h + 0.5 * cfg.spacing + 1.5 * fluid_speed * frame_dt
             occupancy = FluidOccupancy.from_positions(fluid_positions, 2.0 * self.model.h, padding=pad)
-        res = self.broad.run(a.x - reach, a.x + reach, occupancy, self.static_lo, self.static_hi,
+        res = self.broad.run(box_lo - margin, box_hi + margin, occupancy, self.static_lo, self.static_hi,
                              a.sphere_count, awake=~a.asleep)
         flags = res.flags
         woken = a.asleep & (flags != 0)
@@ -300,13 +351,14 @@ class RigidSolver:
         self.px, self.pv, self.pw = (buf.get(n, B, wp.vec3) for n in ("px", "pv", "pw"))
         self.p_lever = buf.get("p_lever", B, wp.vec3d)
         self.p_force = buf.get("p_force", B, wp.vec3)
-        self.p_psi = buf.put("p_psi", np.full(B, self.model.particle_mass, np.float32), float)
+        self.p_psi = buf.put("p_psi", (self.model.rest_density * a.sample_psi[b_idx]).astype(np.float32), float)
         self.rigid_reach = float(a.radius[active].max(initial=0.0))
 
     # -- per substep (GPU) ----------------------------------------------------------------------
-    def pre_fluid(self) -> None:
+    def pre_fluid(self, dt: float) -> None:
         """World positions of the active spheres and samples; rebuild their hash tables."""
         d = self.device
+        self.dt = dt
         if self.sphere_total:
             wp.launch(update_points, self.sphere_total, [self.bx, self.bq, self.bv, self.bw, self.s_body,
                                                          self.s_local, self.sx, self.sv, self.sw, self.s_lever],
@@ -338,7 +390,8 @@ class RigidSolver:
             wp.launch(add_dem_fluid_accel, state.count,
                       [fluid.fluid_hash.id, state.x, state.v, self.rigid_hash.id, self.sx, self.sv, self.s_body,
                        self.sw, self.b_radius, self.b_sphere_mass, self.b_restitution, self.rigid_reach,
-                       0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, state.a], device=self.device)
+                       0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, cfg.max_separation_speed,
+                       1.0 / self.dt, state.a], device=self.device)
 
     def post_fluid(self, fluid, state, dt: float) -> None:
         """Contact and coupling forces, per-body reduction, integration of the active bodies."""
@@ -355,6 +408,7 @@ class RigidSolver:
             wp.launch(compute_sphere_contacts, self.sphere_total,
                       [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_sphere_mass,
                        self.b_restitution, self.b_friction, self.rigid_reach, cfg.contact_stiffness,
+                       cfg.max_separation_speed, 1.0 / dt,
                        self.static_hash.id if has_static else self.rigid_hash.id, self.static_x, self.static_r,
                        has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing, m.particle_mass,
                        self.fluid_omega2, self.s_force, self.s_torque], device=d)

@@ -1,0 +1,161 @@
+"""The node in this process (own rclpy context), to inject failures: NaN state, divergence, mesh load."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import SetBool, Trigger
+
+from hetfluid_ros.io import convert
+from hetfluid_ros.ros.node import HetfluidNode
+from hetfluid_ros.sim.world import SimulationDiverged
+from test_node_requests import TINY_SCENE
+
+WAIT_S = 30.0
+
+
+@pytest.fixture
+def running(tmp_path):
+    scene = tmp_path / "tiny.yaml"
+    scene.write_text(TINY_SCENE)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = HetfluidNode(context=ctx, parameter_overrides=[
+        Parameter("scene", value=str(scene)), Parameter("device", value="cpu"),
+        Parameter("publish.status_rate", value=20.0), Parameter("real_time_factor", value=1.0)])
+    client = rclpy.create_node("inprocess_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(client)
+    got = {"clouds": [], "status": []}
+    client.create_subscription(PointCloud2, "/hetfluid/fluid/points", got["clouds"].append, qos_profile_sensor_data)
+    client.create_subscription(DiagnosticArray, "/hetfluid/status", got["status"].append, QoSProfile(depth=500))
+
+    def wait_for(pred, what):
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:
+            if pred():
+                return
+            ex.spin_once(timeout_sec=0.05)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    try:
+        yield node, client, ex, got, wait_for
+    finally:
+        node.stop()
+        node.destroy_node()
+        client.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def _sim(got):
+    return [s for a in got["status"] for s in a.status if s.name == "hetfluid: simulation"]
+
+
+def test_a_non_finite_frame_is_skipped_and_reported(running):
+    node, client, ex, got, wait_for = running
+    wait_for(lambda: got["clouds"], "a first cloud")
+    world = node.runner.world
+    real_densities = world.densities
+
+    def poisoned():
+        rho = real_densities()
+        rho[0] = math.nan
+        return rho
+
+    world.densities = poisoned  # read by the output builder only, so the physics stays healthy
+    n_status = len(got["status"])
+    wait_for(lambda: any(s.level == DiagnosticStatus.ERROR and "not published" in s.message
+                         for a in got["status"][n_status:] for s in a.status), "an error status")
+    seen = len(got["clouds"])
+    frame = node.runner.frame_index
+    wait_for(lambda: node.runner.frame_index > frame + 5, "stepping to continue")
+    ex.spin_once(timeout_sec=0.1)
+    # at most one cloud was in flight when the poison went in; none after
+    assert len(got["clouds"]) <= seen + 1
+    for c in got["clouds"]:
+        assert all(np.isfinite(v).all() for v in convert.cloud_to_numpy(c).values())
+    del world.densities
+    wait_for(lambda: len(got["clouds"]) > seen + 2, "clouds again")
+
+
+def test_divergence_waits_for_reset(running):
+    node, client, ex, got, wait_for = running
+    wait_for(lambda: _sim(got), "a first status")
+    runner = node.runner
+    real_step = runner.world.step_frame
+
+    def diverge(*a, **k):
+        raise SimulationDiverged("injected for the test")
+
+    runner.world.step_frame = diverge
+    wait_for(lambda: any(s.level == DiagnosticStatus.ERROR and "injected" in s.message for s in _sim(got)),
+             "the divergence status")
+    frame = runner.frame_index
+    del runner.world.step_frame
+    assert real_step is not None
+    n = len(got["status"])
+    wait_for(lambda: len(got["status"]) > n + 3, "statuses while waiting")
+    assert runner.frame_index == frame  # no stepping until ~/reset
+    pause, step = client.create_client(SetBool, "/hetfluid/pause"), client.create_client(Trigger, "/hetfluid/step")
+    for cli, req in ((pause, SetBool.Request(data=True)), (step, Trigger.Request()),
+                     (pause, SetBool.Request(data=False))):
+        assert cli.wait_for_service(timeout_sec=WAIT_S)
+        future = cli.call_async(req)
+        ex.spin_until_future_complete(future, timeout_sec=WAIT_S)
+        if cli is step:
+            assert not future.result().success and "reset" in future.result().message
+    reset = client.create_client(Trigger, "/hetfluid/reset")
+    assert reset.wait_for_service(timeout_sec=WAIT_S)
+    future = reset.call_async(Trigger.Request())
+    ex.spin_until_future_complete(future, timeout_sec=WAIT_S)
+    assert future.result().success
+    wait_for(lambda: runner.frame_index > frame + 3, "stepping after the reset")
+    assert node.error is None
+
+
+def test_an_input_bag_replayed_drives_a_running_node(running, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from std_msgs.msg import Empty
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from hetfluid_ros.ros.recording import SessionRecorder, default_topics
+    from test_node_requests import marker
+
+    node, client, ex, got, wait_for = running
+    bag = tmp_path / "inputs.mcap"
+    dt_ns = node.runner.frame_dt_ns
+    rec = SessionRecorder(str(bag), default_topics(), {"scene": "x", "parameters": {}, "solver_overrides": {}},
+                          outputs=(), requests=("spawn", "fluid_add", "reset"))
+    rec.request("spawn", MarkerArray(markers=[marker(ns="replayed", id_=5, pos=(0.2, 0.15, 0.3))]), 1)
+    rec.request("fluid_add", marker(pos=(0.3, 0.15, 0.2), scale=(0.06, 0.06, 0.06)), 10 * dt_ns + 1)
+    rec.request("reset", Empty(), 30 * dt_ns + 1)
+    rec.close()
+
+    def results(target):
+        return [convert.diagnostic_values(s) for a in got["status"] for s in a.status
+                if s.name.startswith("hetfluid: request") and convert.diagnostic_values(s)["target"] == target]
+
+    proc = subprocess.Popen([sys.executable, "-m", "hetfluid_ros.cli.replay", str(bag), "--inputs-only", "--quiet"],
+                            env=dict(os.environ))
+    try:
+        wait_for(lambda: results("world"), "the replayed reset")
+        assert proc.wait(timeout=WAIT_S) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert results("replayed/5")[0]["accepted"] == "true"
+    assert results("fluid")[0]["accepted"] == "true"
+    frames = [int(results(t)[0]["frame"]) for t in ("replayed/5", "fluid", "world")]
+    assert frames == sorted(frames) and frames[2] > frames[0]  # applied in recorded order, paced
+    assert node.runner.body_count() == 0  # the reset removed the replayed body

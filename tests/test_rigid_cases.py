@@ -1,0 +1,87 @@
+"""Validation cases at coarse resolution, with the acceptance bounds where the coarse run meets
+them and stated looser bounds where it does not; plus tunnelling and overlapping spawns."""
+
+import numpy as np
+import pytest
+
+from hetfluid_ros.bench import validate_rigid as vr
+from hetfluid_ros.sim.config import SolverConfig
+from hetfluid_ros.sim.model import ModelBuilder
+from hetfluid_ros.sim.rigid.spec import BodySpec
+from hetfluid_ros.sim.world import World
+
+
+def test_restitution_and_contact_time():
+    r = vr.case_restitution("cpu", quick=True)
+    assert r["restitution_error"] < 0.03
+    assert r["contact_time_error"] < 0.10
+
+
+def test_momentum_is_conserved_through_collisions():
+    r = vr.case_momentum("cpu", quick=True)
+    assert min(r["body_speed_change"]) > 0.1  # every body was really hit
+    assert r["momentum_drift"] < 1e-5
+
+
+def test_stack_stays_upright():
+    r = vr.case_stack("cpu", quick=True, duration=1.0)
+    assert r["max_tilt_deg"] < 2.0
+    assert r["max_lateral_drift"] < 0.005
+    assert r["top_height"] > 0.41  # nothing sank or collapsed
+
+
+def test_floating_box_draft_coarse():
+    # dx = 0.02: the box is only 4 particles tall and floats ~15 % high (0.3 dx); the 5 % bound
+    # is met at the validation resolution, so this coarse test holds it to 25 %
+    r = vr.floating_draft("cpu", quick=True, coupling="boundary", duration=1.2)
+    assert r["draft_error"] < 0.25
+    assert r["max_tilt_deg"] < 5.0
+
+
+def floor_world(**params):
+    cfg = SolverConfig.from_mapping({"spacing": 0.02, "sleep_time": 0.0, **params})
+    b = ModelBuilder(cfg)
+    b.add_plane([0, 0, 0], [0, 0, 1], [1.0, 1.0], name="floor")
+    return World(b.finalize("cpu"))
+
+
+@pytest.mark.parametrize("shape,size", [("box", (0.1, 0.1, 0.1)), ("sphere", (0.01,))])
+def test_no_tunnelling_through_the_floor_at_5_m_s(shape, size):
+    w = floor_world()
+    w.add_body(BodySpec("b", shape, size, position=(0.0, 0.0, 0.12), linear_velocity=(0.0, 0.0, -5.0),
+                        density=1000.0, restitution=0.3))
+    lowest = np.inf
+    for _ in range(20):
+        w.step_frame()
+        lowest = min(lowest, float(w.rigid_sphere_positions()[:, 2].min()))
+    assert lowest > -0.01  # sphere centres never reach the wall samples' layer (z = -0.01)
+    assert w.body_velocities()[0][0, 2] > -1.0
+
+
+def test_bodies_spawned_overlapping_separate_gently():
+    w = floor_world(gravity=[0.0, 0.0, 0.0])
+    w.add_body(BodySpec("a", "box", (0.1, 0.1, 0.1), position=(0.0, 0.0, 0.3)))
+    w.add_body(BodySpec("b", "box", (0.1, 0.1, 0.1), position=(0.04, 0.0, 0.3)))  # 60 % overlap
+    for _ in range(30):
+        w.step_frame()
+    x = w.body_poses()[1]
+    v = np.linalg.norm(w.body_velocities()[0], axis=1)
+    assert x[1, 0] - x[0, 0] > 0.1  # apart
+    assert v.max() < 2.0 * w.model.config.max_separation_speed
+    np.testing.assert_allclose((w.rigid.arrays.mass[:, None] * w.rigid.arrays.v).sum(axis=0), 0.0, atol=1e-9)
+
+
+def test_body_spawned_in_fluid_displaces_it():
+    cfg = SolverConfig.from_mapping({"spacing": 0.02, "sleep_time": 0.0})
+    b = ModelBuilder(cfg)
+    b.add_tank([0, 0, 0], [0.3, 0.3, 0.3])
+    b.add_fluid_box([0, 0, 0], [0.3, 0.3, 0.16])
+    w = World(b.finalize("cpu"))
+    n0 = w.state.count
+    w.step_frame()
+    w.add_body(BodySpec("cube", "box", (0.08, 0.08, 0.08), position=(0.15, 0.15, 0.08), density=700.0))
+    for _ in range(15):
+        w.step_frame()
+    assert w.state.count < n0  # the particles inside the cube were removed
+    assert np.linalg.norm(w.body_velocities()[0][0]) < 1.0
+    assert np.abs(w.velocities()).max() < 2.0
