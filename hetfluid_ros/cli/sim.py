@@ -60,9 +60,11 @@ def main(argv=None) -> int:
     print(f"scene {scene.name}: {model.fluid_count} fluid + {model.boundary_count} boundary particles "
           f"on {device}, {frames} frames of {frame_dt * 1e3:.2f} ms")
     t0 = time.perf_counter()
+    body_load = BodyLoad()
     try:
         for k in range(frames):
             stats = world.step_frame()
+            body_load.add(world.last_frame_info())
             if recording is not None:
                 recording.after_frame(stats)
             if not args.quiet and (k % 10 == 0 or k == frames - 1):
@@ -82,6 +84,8 @@ def main(argv=None) -> int:
         "boundary_particles": model.boundary_count, "frames": frames, "steps": world.substeps_total,
         "simulated_time": world.time, "wall_time": wall, "steps_per_second": world.substeps_total / wall,
         "particle_steps_per_second": world.substeps_total * model.fluid_count / wall,
+        "bodies": len(world.body_names()),
+        **body_load.summary(),
     }
     print(f"\ndone: {summary['steps']} substeps, {world.time:.3f} s simulated in {wall:.2f} s wall "
           f"({summary['steps_per_second']:.1f} steps/s, {summary['particle_steps_per_second'] / 1e6:.3f} M particle-steps/s)")
@@ -89,6 +93,25 @@ def main(argv=None) -> int:
         _write_json(args.json, summary)
         print(f"summary written to {args.json}")
     return 0
+
+
+class BodyLoad:
+    """Per-run body statistics: mean active bodies per substep and total broad-phase wall time."""
+
+    def __init__(self):
+        self.substeps = 0
+        self.active_body_substeps = 0.0
+        self.broad_phase_ms = 0.0
+
+    def add(self, info: dict) -> None:
+        n = int(info.get("substeps", 0))
+        self.substeps += n
+        self.active_body_substeps += float(info.get("active_bodies", 0)) * n
+        self.broad_phase_ms += float(info.get("broad_phase_ms", 0.0))
+
+    def summary(self) -> dict:
+        return {"mean_active_bodies_per_step": self.active_body_substeps / max(self.substeps, 1),
+                "broad_phase_wall_time": self.broad_phase_ms / 1e3}
 
 
 def _write_json(path: str, data: dict) -> None:

@@ -266,7 +266,9 @@ class HetfluidNode(Node):
                         step_cmd.done.set()
                     continue
                 meter.add(stats, runner.frame_dt)
-                self._publish_outputs(due_outputs(self.settings, runner.frame_index, runner.frame_dt))
+                due = due_outputs(self.settings, runner.frame_index, runner.frame_dt)
+                meter.clouds += "cloud" in due
+                self._publish_outputs(due)
                 if step_cmd:
                     step_cmd.results[:] = [True, f"stepped to frame {runner.frame_index} "
                                                  f"(t={runner.sim_time:.4f} s, {stats.substeps} substeps)"]

@@ -259,6 +259,7 @@ class RateMeter:
     substeps: int = 0
     sim_s: float = 0.0
     busy_s: float = 0.0
+    clouds: int = 0  # ~/fluid/points messages published
 
     def add(self, stats: FrameStats, frame_dt: float) -> None:
         self.frames += 1
@@ -270,9 +271,9 @@ class RateMeter:
         now = time.perf_counter()
         wall = max(now - self.t0, 1e-9)
         out = {"steps_per_s": self.substeps / wall, "frames_per_s": self.frames / wall,
-               "real_time_factor": self.sim_s / wall,
+               "real_time_factor": self.sim_s / wall, "cloud_publish_hz": self.clouds / wall,
                "compute_steps_per_s": self.substeps / self.busy_s if self.busy_s > 0 else 0.0}
-        self.t0, self.frames, self.substeps, self.sim_s, self.busy_s = now, 0, 0, 0.0, 0.0
+        self.t0, self.frames, self.substeps, self.sim_s, self.busy_s, self.clouds = now, 0, 0, 0.0, 0.0, 0
         return out
 
 

@@ -1,0 +1,102 @@
+"""Node throughput: ~/fluid/points rate and steps/s, with and without MCAP logging.
+
+Starts the node as a separate process on a generated ~N-particle scene (real_time_factor 0, a
+cloud every frame), subscribes from this process, and counts what arrives over a wall-clock
+window. ``python -m hetfluid_ros.bench.node_bench [--particles 100000] [--device auto] [--json F]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
+
+from ..io.convert import diagnostic_values
+
+STATUS_HZ = 2.0
+
+
+def write_scene(folder: Path, particles: int, spacing: float = 0.01) -> Path:
+    side = spacing * (particles / 2.0) ** (1.0 / 3.0)
+    lo, hi = [0, 0, 0], [2 * side, side, side]
+    path = folder / "node_bench.yaml"
+    path.write_text(json.dumps({  # JSON is YAML
+        "name": "node_bench", "duration": 60.0, "parameters": {"spacing": spacing, "viscosity": 0.5},
+        "fluid": [{"box": {"lo": lo, "hi": hi}}],
+        "static": [{"tank": {"name": "tank", "lo": [0, 0, 0], "hi": [4 * side, side, 2 * side]}}]}))
+    return path
+
+
+def measure(scene: Path, device: str, window_s: float, mcap: str | None, warmup_s: float) -> dict:
+    args = ["-p", f"scene:={scene}", "-p", f"device:={device}", "-p", "real_time_factor:=0.0",
+            "-p", "publish.cloud_rate:=1000.0", "-p", f"publish.status_rate:={STATUS_HZ}",
+            # reliable, so the received rate measures delivery rather than best-effort drops
+            "-p", "qos_overrides./hetfluid/fluid/points.publisher.reliability:=reliable"]
+    if mcap:
+        args += ["-p", f"mcap.path:={mcap}"]
+    proc = subprocess.Popen([sys.executable, "-m", "hetfluid_ros.ros.node", "--ros-args", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=dict(os.environ))
+    node = rclpy.create_node("hetfluid_node_bench")
+    arrivals, statuses = [], []
+    node.create_subscription(PointCloud2, "/hetfluid/fluid/points", lambda m: arrivals.append(time.perf_counter()),
+                             QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(DiagnosticArray, "/hetfluid/status", lambda m: statuses.append(m), 10)
+    try:
+        deadline = time.perf_counter() + warmup_s + window_s + 120.0
+        while not arrivals and time.perf_counter() < deadline:  # start-up and kernel compilation
+            rclpy.spin_once(node, timeout_sec=0.1)
+        t_start = time.perf_counter() + warmup_s
+        while time.perf_counter() < t_start + window_s:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        clouds = [t for t in arrivals if t_start <= t <= t_start + window_s]
+        running = [v for m in statuses for s in m.status for v in [diagnostic_values(s)]
+                   if s.name == "hetfluid: simulation" and float(v.get("frames_per_s", 0)) > 0]
+        # the node's own rates over its last status periods in the window (wall time)
+        recent = running[-max(1, int(window_s * STATUS_HZ) - 1):]
+        steps = [float(v["steps_per_s"]) for v in recent]
+        published = [float(v["cloud_publish_hz"]) for v in recent]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=60)
+        node.destroy_node()
+    mean = lambda a: sum(a) / len(a) if a else float("nan")  # noqa: E731
+    return {"mcap": bool(mcap), "cloud_publish_hz": mean(published), "steps_per_s": mean(steps),
+            "cloud_received_hz": len(clouds) / window_s, "qos": "reliable"}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--particles", type=int, default=100_000)
+    p.add_argument("--device", default="auto")
+    p.add_argument("--window", type=float, default=10.0, help="measured wall seconds per run")
+    p.add_argument("--warmup", type=float, default=3.0)
+    p.add_argument("--json")
+    args = p.parse_args(argv)
+    rclpy.init()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            scene = write_scene(Path(tmp), args.particles)
+            runs = [measure(scene, args.device, args.window, None, args.warmup),
+                    measure(scene, args.device, args.window, str(Path(tmp) / "log.mcap"), args.warmup)]
+    finally:
+        rclpy.shutdown()
+    result = {"suite": "node", "device": args.device, "particles_requested": args.particles, "runs": runs,
+              "logging_cost": 1.0 - runs[1]["steps_per_s"] / runs[0]["steps_per_s"]}
+    print(json.dumps(result, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
