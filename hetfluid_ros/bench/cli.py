@@ -36,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--device", default="auto")
     v.add_argument("--quick", action="store_true", help="coarse resolution meant for CI")
     v.add_argument("--json", help="write the results to this file")
+    v.add_argument("--plot", metavar="DIR", help="write PNG figures (front vs experiment, pressure profile) here")
     f = sub.add_parser("perf", help="fluid-only particle-steps per second")
     f.add_argument("--particles", type=int, default=1_000_000)
     f.add_argument("--frames", type=int, default=20)
@@ -64,6 +65,12 @@ def main(argv=None) -> int:
             result["cases"][name] = cases[name](device=device, quick=args.quick)
             figures = {k: v for k, v in result["cases"][name].items() if not isinstance(v, list)}
             print(f"{name}: {json.dumps(figures)}")
+        if args.plot:
+            from .validate import PLOT_LEGEND, plot_cases
+
+            for path in plot_cases(result["cases"], args.plot):
+                print(f"figure: {path}")
+            print(PLOT_LEGEND)
     else:
         from . import perf
 

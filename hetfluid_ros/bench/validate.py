@@ -74,6 +74,8 @@ def hydrostatic_figures(world: World, tank: dict) -> dict:
     if m.config.eos == "tait":
         expected = rho0 * G * layer_depth
         out["pressure_error"] = float(np.mean(np.abs(layer_p - expected) / expected))
+        all_depth, all_p, _ = _layer_means(depth[interior], p[interior], rho[interior], m.config.spacing)
+        out["pressure_profile"] = [[round(float(d), 5), round(float(q), 2)] for d, q in zip(all_depth, all_p)]
     else:
         expected = rho0 * np.exp(G * layer_depth / m.config.mueller_stiffness)
         out["mueller_profile_error"] = float(np.max(np.abs(layer_rho - expected) / expected))
@@ -158,3 +160,40 @@ def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = Tr
 
 
 CASES = {"hydrostatic": case_hydrostatic, "dam_break": case_dam_break}
+
+
+# -- figures -------------------------------------------------------------------------------------
+def plot_cases(results: dict, folder) -> list[str]:
+    """PNG figures of the cases that have curves; returns the files written."""
+    from .plot import LinePlot
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    if "dam_break" in results:
+        front = np.array(results["dam_break"]["front"])
+        fig = LinePlot((0, 3.2), (0.8, 4.2))
+        fig.line(front[:, 0], front[:, 1])                      # blue: simulation
+        ko = load_front_data("KO96_exp")
+        fig.markers(ko[:, 0], ko[:, 1])                         # red: Koshizuka & Oka 1996
+        mm = load_front_data("MM52_n2=2_a=1.125in_fig3")
+        fig.markers(mm[:, 0], mm[:, 1], radius=2)               # green: Martin & Moyce 1952
+        t = np.array([0.0, 1.6])
+        fig.line(t, 1.0 + 2.0 * t)                              # grey: Ritter bound dZ/dT = 2
+        fig.save(folder / "dam_break_front.png")
+        written.append(str(folder / "dam_break_front.png"))
+    profile = results.get("hydrostatic", {}).get("pressure_profile")
+    if profile:
+        prof = np.array(profile)
+        fig = LinePlot((0, prof[:, 0].max() * 1.05), (0, prof[:, 1].max() * 1.1))
+        fig.markers(prof[:, 0], prof[:, 1])                     # blue: layer-mean SPH pressure
+        d = np.array([0.0, prof[:, 0].max()])
+        fig.line(d, 1000.0 * G * d)                             # red: rho0 g d
+        fig.save(folder / "hydrostatic_pressure.png")
+        written.append(str(folder / "hydrostatic_pressure.png"))
+    return written
+
+
+PLOT_LEGEND = ("dam_break_front.png: T (x) vs Z (y); blue line = simulation, red dots = KO96 experiment, "
+               "green dots = Martin & Moyce 1952, grey = Ritter bound. hydrostatic_pressure.png: depth [m] vs "
+               "pressure [Pa]; blue = layer-mean SPH pressure (interior), red = rho0 g d.")

@@ -15,12 +15,12 @@ import json
 import struct
 import sys
 import tempfile
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from ..io import convert, mcap_read
+from ..io.png import read_png, write_png  # noqa: F401  (read_png: re-exported for tests)
 
 BACKGROUND = np.array([250, 250, 247], np.uint8)
 STATIC_RGB = np.array([200, 200, 206], float)
@@ -299,41 +299,6 @@ def _spacing(path) -> float:
 
 
 # -- image files -----------------------------------------------------------------------------------
-def write_png(path, rgb: np.ndarray) -> None:
-    """An 8-bit RGB PNG (zlib-compressed scanlines, filter 0)."""
-    rgb = np.ascontiguousarray(rgb, np.uint8)
-    h, w, _ = rgb.shape
-    raw = np.concatenate([np.zeros((h, 1), np.uint8), rgb.reshape(h, w * 3)], axis=1).tobytes()
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) \
-        + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
-    Path(path).write_bytes(data)
-
-
-def read_png(path) -> np.ndarray:
-    """Read back a PNG written by :func:`write_png` (8-bit RGB, filter 0 only)."""
-    data = Path(path).read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
-    pos, idat, w, h = 8, b"", 0, 0
-    while pos < len(data):
-        (n,) = struct.unpack(">I", data[pos:pos + 4])
-        tag, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
-        if zlib.crc32(tag + body) & 0xFFFFFFFF != struct.unpack(">I", data[pos + 8 + n:pos + 12 + n])[0]:
-            raise ValueError(f"PNG chunk {tag!r}: bad CRC")
-        if tag == b"IHDR":
-            w, h = struct.unpack(">II", body[:8])
-        elif tag == b"IDAT":
-            idat += body
-        pos += 12 + n
-    rows = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(h, 1 + 3 * w)
-    if np.any(rows[:, 0] != 0):
-        raise ValueError("only filter type 0 is supported")
-    return rows[:, 1:].reshape(h, w, 3)
-
-
 def _palette_332() -> np.ndarray:
     i = np.arange(256)
     r, g, b = (i >> 5) & 7, (i >> 2) & 7, i & 3
