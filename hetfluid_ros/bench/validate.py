@@ -18,8 +18,9 @@ from .progress import Progress
 
 G = 9.81
 DAM_A = 0.146  # Koshizuka & Oka column width [m]
-DATA_DIR_CANDIDATES = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data",
-                       Path.cwd() / ".." / "shared" / "data")
+# Koshizuka & Oka 1996 and Martin & Moyce 1952 surge fronts, shipped with the package (sources in
+# the file's header) so validation runs wherever the package is installed
+FRONT_DATA = Path(__file__).resolve().parent / "data" / "dam_break_surge_front.csv"
 
 
 # -- hydrostatic ---------------------------------------------------------------------------------
@@ -108,13 +109,12 @@ def count_escaped(world: World, tank: dict) -> int:
 # -- dam break -----------------------------------------------------------------------------------
 def load_front_data(dataset: str = "KO96_exp") -> np.ndarray:
     """(T, Z) points of one dataset of ``dam_break_surge_front.csv``."""
-    for base in DATA_DIR_CANDIDATES:
-        path = base / "dam_break_surge_front.csv"
-        if path.is_file():
-            rows = [r for r in csv.reader(line for line in path.open() if not line.startswith("#"))]
-            pts = [(float(t), float(z)) for d, t, z in rows[1:] if d == dataset]
-            return np.array(pts)
-    raise FileNotFoundError("dam_break_surge_front.csv not found in ../shared/data")
+    with FRONT_DATA.open() as f:
+        rows = list(csv.reader(line for line in f if not line.startswith("#")))
+    pts = np.array([(float(t), float(z)) for d, t, z in rows[1:] if d == dataset])
+    if len(pts) == 0:
+        raise KeyError(f"no dataset {dataset!r} in {FRONT_DATA}")
+    return pts
 
 
 def surge_front(x: np.ndarray, floor_band: float = 0.02) -> float:

@@ -25,7 +25,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 # On a CPU the demo trades resolution and contact stiffness for time (about a minute on two cores):
 # stiff DEM contacts need ~300 substeps a frame at the scene's settings (dt <= t_c / contact_steps).
 CPU_OVERRIDES = {"solver.spacing": 0.025, "solver.contact_stiffness": 2000.0, "solver.contact_steps": 8.0}
-TEAPOT = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "teapot.obj"
+TEAPOT = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "meshes" / "teapot.obj"  # shipped with the package
 _S45 = math.sqrt(0.5)
 
 
