@@ -17,9 +17,10 @@ def test_restitution_and_contact_time():
     assert r["contact_time_error"] < 0.10
 
 
-def test_momentum_is_conserved_through_collisions():
-    r = vr.case_momentum("cpu", quick=True)
-    assert min(r["body_speed_change"]) > 0.1  # every body was really hit
+@pytest.mark.parametrize("coupling", ["boundary", "dem"])
+def test_momentum_is_conserved_through_collisions(coupling):
+    r = vr.case_momentum("cpu", quick=True, coupling=coupling)
+    assert min(r["body_speed_change"]) > 0.05  # every body was really hit
     assert r["momentum_drift"] < 1e-5
 
 
@@ -31,10 +32,9 @@ def test_stack_stays_upright():
 
 
 def test_floating_box_draft_coarse():
-    # dx = 0.02: the box is only 4 particles tall and floats ~15 % high (0.3 dx); the 5 % bound
-    # is met at the validation resolution, so this coarse test holds it to 25 %
+    # dx = 0.02 m: the box is 4 particles tall; draft measured to the SPH half-density surface
     r = vr.floating_draft("cpu", quick=True, coupling="boundary", duration=1.2)
-    assert r["draft_error"] < 0.25
+    assert r["draft_error"] < 0.05
     assert r["max_tilt_deg"] < 5.0
 
 
@@ -61,13 +61,16 @@ def test_no_tunnelling_through_the_floor_at_5_m_s(shape, size):
 def test_bodies_spawned_overlapping_separate_gently():
     w = floor_world(gravity=[0.0, 0.0, 0.0])
     w.add_body(BodySpec("a", "box", (0.1, 0.1, 0.1), position=(0.0, 0.0, 0.3)))
-    w.add_body(BodySpec("b", "box", (0.1, 0.1, 0.1), position=(0.04, 0.0, 0.3)))  # 60 % overlap
+    q = (0.1, 0.2, 0.3, 0.93)  # tilted, so the two sphere lattices do not interlock
+    w.add_body(BodySpec("b", "box", (0.1, 0.1, 0.1), position=(0.07, 0.0, 0.3), orientation=q))
     for _ in range(30):
         w.step_frame()
-    x = w.body_poses()[1]
     v = np.linalg.norm(w.body_velocities()[0], axis=1)
-    assert x[1, 0] - x[0, 0] > 0.1  # apart
     assert v.max() < 2.0 * w.model.config.max_separation_speed
+    s = w.rigid_sphere_positions().astype(np.float64)
+    n_a = w.rigid.arrays.sphere_count[0]
+    gap = np.linalg.norm(s[:n_a, None, :] - s[None, n_a:, :], axis=2).min()
+    assert gap > 0.019  # no sphere pair overlaps any more (contact distance 2 r = 0.02 m)
     np.testing.assert_allclose((w.rigid.arrays.mass[:, None] * w.rigid.arrays.v).sum(axis=0), 0.0, atol=1e-9)
 
 

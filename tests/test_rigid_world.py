@@ -130,7 +130,8 @@ def test_non_finite_body_triggers_rollback_and_retry(monkeypatch):
 
     monkeypatch.setattr(w.rigid, "integrate_free", poisoned)
     stats = w.step_frame()
-    assert stats.retries == 1 and calls[1] >= 2 * sub0 - 1
+    assert stats.retries == 1 and w.dt_scale == 0.5
+    assert stats.substeps >= 2 * sub0 - 1  # the retry ran with half the time step
     names, pos, quat = w.body_poses()
     assert np.isfinite(pos).all() and np.isfinite(quat).all()
     assert pos[1, 2] < before[1, 2]  # the retried frame really advanced the free body
@@ -162,3 +163,28 @@ def test_builtin_rigid_scenes_load():
     assert w.model.fluid_count == 4096
     z = w.rigid_sphere_positions()[: a.sphere_count[0], 2]
     assert np.ptp(z) < 0.11  # turned z up: the teapot is ~0.09 m tall, 0.18 m long
+
+
+def test_resting_body_falls_asleep_and_wakes_when_touched():
+    cfg = SolverConfig.from_mapping({"spacing": 0.02, "sleep_time": 0.3})
+    b = ModelBuilder(cfg)
+    b.add_plane([0, 0, 0], [0, 0, 1], [1.0, 1.0], name="floor")
+    w = World(b.finalize("cpu"))
+    w.add_body(BodySpec("low", "box", (0.1, 0.1, 0.1), position=(0.0, 0.0, 0.046)))
+    asleep_at = None
+    for k in range(60):
+        w.step_frame()
+        if w.last_frame_info()["sleeping_bodies"] == 1:
+            asleep_at = k
+            break
+    assert asleep_at is not None
+    pose = w.body_poses()[1][0].copy()
+    w.step_frame()
+    assert np.array_equal(w.body_poses()[1][0], pose) and w.last_frame_info()["active_bodies"] == 0
+    w.add_body(BodySpec("top", "box", (0.1, 0.1, 0.1), position=(0.01, 0.01, 0.25)))
+    woke = False
+    for _ in range(30):
+        w.step_frame()
+        woke |= not w.rigid.arrays.asleep[0]
+    assert woke
+    assert w.body_poses()[1][1, 2] > 0.12  # the top box rests on the bottom one

@@ -31,16 +31,41 @@ def _body(world: World, name: str) -> int:
 
 
 # -- Archimedes ------------------------------------------------------------------------------------
-def water_level(x: np.ndarray, spacing: float, exclude_lo, exclude_hi) -> float:
-    """Free-surface height [m]: mean over lattice columns (outside the excluded xy box) of the top
-    particle's z plus half a spacing."""
+def water_level(x: np.ndarray, spacing: float, exclude_lo, exclude_hi, h: float | None = None,
+                mass: float | None = None, rest_density: float = 1000.0) -> float:
+    """Free-surface height [m] outside the excluded xy box.
+
+    With ``h`` and ``mass``: the SPH surface, the height where the kernel density sum_j m W_poly6
+    falls to half the rest density, averaged over probe columns on the lattice. Without them: the
+    mean over lattice columns of the top particle's z plus half a spacing. (The two differ by up
+    to half a spacing: the free-surface layers of weakly compressible SPH settle closer together.)
+    """
     keep = ~np.all((x[:, :2] > exclude_lo) & (x[:, :2] < exclude_hi), axis=1)
     x = x[keep]
     cols = np.floor(x[:, :2] / spacing).astype(np.int64)
-    _, inv = np.unique(cols, axis=0, return_inverse=True)
-    top = np.full(inv.max() + 1, -np.inf)
+    uniq, inv = np.unique(cols, axis=0, return_inverse=True)
+    top = np.full(len(uniq), -np.inf)
     np.maximum.at(top, inv.ravel(), x[:, 2])
-    return float(top.mean() + 0.5 * spacing)
+    level = float(top.mean() + 0.5 * spacing)
+    if h is None or mass is None:
+        return level
+    from ..sim.kernels import poly6_np
+
+    lo, hi = x[:, :2].min(axis=0) + h, x[:, :2].max(axis=0) - h
+    probes = uniq[::max(1, len(uniq) // 40)] * spacing + 0.5 * spacing
+    probes = probes[np.all((probes > lo) & (probes < hi), axis=1)]
+    zs = level + np.linspace(-2.0, 2.0, 161) * spacing
+    found = []
+    for p in probes:
+        near = x[np.all(np.abs(x[:, :2] - p) < h, axis=1)]
+        q = np.stack([np.broadcast_to(p[0], zs.shape), np.broadcast_to(p[1], zs.shape), zs], axis=1)
+        rho = mass * poly6_np(np.linalg.norm(q[:, None, :] - near[None, :, :], axis=2), h).sum(axis=1)
+        below = np.flatnonzero(rho >= 0.5 * rest_density)
+        if len(below):
+            k = below.max()
+            if k + 1 < len(zs):
+                found.append(np.interp(0.5 * rest_density, [rho[k + 1], rho[k]], [zs[k + 1], zs[k]]))
+    return float(np.mean(found)) if found else level
 
 
 def floating_draft(device: str, quick: bool, coupling: str, duration: float | None = None) -> dict:
@@ -53,22 +78,26 @@ def floating_draft(device: str, quick: bool, coupling: str, duration: float | No
     s = spec.density / scene.config.rest_density
     duration = duration or (2.0 if quick else 2.5)
     frames = max(1, round(duration / scene.config.frame_dt))
-    drafts, tilts = [], []
+    drafts, tilts, tops = [], [], []
     k_box = _body(world, "box")
     for f in range(frames):
         world.step_frame()
-        if f >= 0.6 * frames:
+        if f >= 0.6 * frames and (f - frames) % 3 == 0:
             names, pos, quat = world.body_poses()
             c = pos[k_box]
-            half = 0.5 * w_box + 2.0 * world.model.h
-            level = water_level(world.positions().astype(np.float64), spacing, c[:2] - half, c[:2] + half)
+            half = 0.5 * w_box + world.model.h
+            x = world.positions().astype(np.float64)
+            level = water_level(x, spacing, c[:2] - half, c[:2] + half, world.model.h, world.model.particle_mass,
+                                world.model.rest_density)
             drafts.append(level - (c[2] - 0.5 * h_box))
+            tops.append(level - water_level(x, spacing, c[:2] - half, c[:2] + half))
             r = quat_to_matrix_np(quat[k_box:k_box + 1])[0]
             tilts.append(math.degrees(math.acos(min(1.0, abs(r[2, 2])))))
     draft = float(np.mean(drafts))
     target = s * h_box
     return {"draft": draft, "draft_target": target, "draft_error": abs(draft - target) / target,
             "draft_std": float(np.std(drafts)), "max_tilt_deg": float(max(tilts)), "spacing": spacing,
+            "surface_minus_top_layer": float(np.mean(tops)),
             "fluid_particles": world.model.fluid_count}
 
 
@@ -83,29 +112,31 @@ def case_floating_box(device: str, quick: bool) -> dict:
 
 
 # -- DEM restitution --------------------------------------------------------------------------------
-def case_restitution(device: str, quick: bool) -> dict:
-    """One-sphere ball hits the static floor at 1 m/s without gravity: e and t_c vs the linear
-    spring-dashpot (bounds 3 % and 10 %)."""
-    v0 = 1.0
+def bounce_once(device: str, v0: float, steps_per_contact: float | None) -> dict:
+    """Ball at v0 [m/s] onto the static floor, no gravity; frames of t_c/steps_per_contact
+    (None: the solver's own contact time step). Returns measured and analytic e and t_c."""
+    from dataclasses import replace
+
     scene = load_scene("bounce", {"gravity": [0.0, 0.0, 0.0]})
     ball = next(b for b in scene.bodies if b.name == "ball")
     floor = next(b for b in scene.bodies if b.name == "floor")
-    r = ball.sphere_radius
-    contact_z = floor.position[2] + 0.5 * floor.size[2] + r  # floor sphere top + ball sphere radius
-    from dataclasses import replace
-
-    scene.bodies[scene.bodies.index(ball)] = replace(ball, position=(ball.position[0], ball.position[1],
-                                                                     contact_z + 0.002), linear_velocity=(0, 0, -v0))
+    contact_z = floor.position[2] + 0.5 * floor.size[2] + ball.sphere_radius  # floor sphere top + ball radius
+    scene.bodies[scene.bodies.index(ball)] = replace(
+        ball, position=(ball.position[0], ball.position[1], contact_z + 0.002), linear_velocity=(0, 0, -v0))
     world = World(scene.finalize(device))
     k_ball = _body(world, "ball")
-    cfg = world.model.config
     arrays = world.rigid.pack()
     m = arrays.mass[arrays.index["ball"]]
+    cfg = world.model.config
     e = ball.restitution
     zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
     omega_d = math.sqrt(cfg.contact_stiffness / m) * math.sqrt(1 - zeta * zeta)
     t_c = math.pi / omega_d
-    frame_dt = t_c / (200 if not quick else 100)
+    if steps_per_contact is None:  # the solver's limit: t_c/contact_steps of the lightest possible pair (m/2)
+        omega_min = math.sqrt(cfg.contact_stiffness / (0.5 * m)) * math.sqrt(1 - zeta * zeta)
+        frame_dt = math.pi / omega_min / cfg.contact_steps
+    else:
+        frame_dt = t_c / steps_per_contact
     samples = []
     for _ in range(int((0.002 / v0 + 2.0 * t_c) / frame_dt)):
         world.step_frame(frame_dt)
@@ -117,14 +148,29 @@ def case_restitution(device: str, quick: bool) -> dict:
     # contact begins/ends where z crosses contact_z: interpolate between frames
     t_in = np.interp(contact_z, [z[first], z[first - 1]], [t[first], t[first - 1]]) if first > 0 else t[first]
     t_out = np.interp(contact_z, [z[last], z[last + 1]], [t[last], t[last + 1]])
-    v_out = float(vz[last + 1:].mean())
-    e_meas = v_out / v0
+    e_meas = float(vz[last + 1:].mean()) / v0
     tc_meas = float(t_out - t_in)
-    return {"restitution_measured": e_meas, "restitution_target": e, "restitution_error": abs(e_meas - e) / e,
-            "contact_time": tc_meas, "contact_time_target": t_c, "contact_time_error": abs(tc_meas - t_c) / t_c,
-            "substeps_per_contact": t_c / world.last_frame_info()["dt"],
+    return {"e": e_meas, "e_target": e, "t_c": tc_meas, "t_c_target": t_c,
+            "substeps_per_contact": t_c / world.last_frame_info()["dt"]}
+
+
+def case_restitution(device: str, quick: bool) -> dict:
+    """One-sphere ball hits the static floor at 1 m/s without gravity: e and t_c vs the linear
+    spring-dashpot (bounds 3 % and 10 %), at t_c/100 (quick) or t_c/200 substeps, and also at the
+    solver's default contact step (t_c/28)."""
+    fine = bounce_once(device, 1.0, 100 if quick else 200)
+    default = bounce_once(device, 1.0, None)
+    e_err = abs(fine["e"] - fine["e_target"]) / fine["e_target"]
+    tc_err = abs(fine["t_c"] - fine["t_c_target"]) / fine["t_c_target"]
+    return {"restitution_measured": fine["e"], "restitution_target": fine["e_target"], "restitution_error": e_err,
+            "contact_time": fine["t_c"], "contact_time_target": fine["t_c_target"], "contact_time_error": tc_err,
+            "substeps_per_contact": fine["substeps_per_contact"],
+            "restitution_at_default_dt": default["e"],
+            "restitution_error_at_default_dt": abs(default["e"] - default["e_target"]) / default["e_target"],
+            "contact_time_error_at_default_dt": abs(default["t_c"] - default["t_c_target"]) / default["t_c_target"],
+            "substeps_per_contact_default": default["substeps_per_contact"],
             "bound_restitution_error": 0.03, "bound_contact_time_error": 0.10,
-            "passed": abs(e_meas - e) / e < 0.03 and abs(tc_meas - t_c) / t_c < 0.10}
+            "passed": e_err < 0.03 and tc_err < 0.10}
 
 
 # -- momentum ----------------------------------------------------------------------------------------
@@ -135,9 +181,9 @@ def total_momentum(world: World) -> np.ndarray:
     return p + (a.mass[:, None] * a.v).sum(axis=0)
 
 
-def case_momentum(device: str, quick: bool) -> dict:
+def case_momentum(device: str, quick: bool, coupling: str = "boundary") -> dict:
     """Zero gravity, no walls, fluid blob + bodies colliding: |P(t) - P(0)| / sum |m v| (bound 1e-5)."""
-    scene = load_scene("momentum")
+    scene = load_scene("momentum", {"coupling": coupling})
     world = World(scene.finalize(device))
     a = world.rigid.pack()
     scale = float(world.model.particle_mass * np.linalg.norm(world.velocities(), axis=1).sum()

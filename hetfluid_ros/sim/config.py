@@ -60,6 +60,8 @@ class SolverConfig:
     broad_phase: str = _param("heterogeneous", "'heterogeneous': only bodies the CPU broad phase flags go through "
                               "the GPU narrow phase, the rest fly free on the CPU; 'gpu_all': every body, every step",
                               choices=("heterogeneous", "gpu_all"))
+    broad_phase_interval: float = _param(0.0, "time between CPU broad phases (body AABBs widened by 1.5x their travel "
+                                         "over it); 0 = one fluid CFL step", "s", 0.0, 1.0)
     contact_stiffness: float = _param(1.0e4, "DEM normal spring k per sphere contact", "N/m", 1e-3, 1e12)
     contact_steps: float = _param(20.0, "substeps per DEM contact duration: dt <= t_c/contact_steps, "
                                   "t_c = pi/omega_d of the lightest sphere pair", "", 4.0, 1e4)

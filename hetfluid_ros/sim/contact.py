@@ -4,10 +4,11 @@ Normal force: linear spring-dashpot on the overlap delta = r_i + r_j - |x_i - x_
 ``F_n = k delta - c v_n`` with ``c = 2 zeta sqrt(k m_eff)`` and
 ``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` (restitution e of the pair: the smaller of the two).
 The force is not clamped at zero, so a free contact has exactly the analytic restitution and
-duration ``t_c = pi / omega_d`` (separation at zero overlap). While a pair separates, the push
-is capped so that it cannot raise their normal separation speed above ``max_separation_speed``
-within one substep (``F_n <= m_eff (v_max - v_n) / dt``): bodies spawned deep inside each other
-come apart at that speed instead of exploding; rebounds slower than v_max are unaffected.
+duration ``t_c = pi / omega_d`` (separation at zero overlap). The push is capped so that it
+cannot raise the pair's normal separation speed above ``max_separation_speed`` within one
+substep (``F_n <= m_eff (v_max - v_n) / dt``): bodies spawned deep inside each other come apart
+at about that speed (a few times it for a body with many sphere pairs) instead of exploding;
+impacts and rebounds slower than v_max are unaffected (the cap is ~6 k delta_max there).
 
 Tangential force: viscously regularised Coulomb friction, ``F_t = -min(mu F_n+, c_t |v_t|) t``
 with ``c_t = 2 sqrt(k m_eff)`` (critical damping of the pair) and t the slip direction at the
@@ -23,6 +24,11 @@ and static bodies' spheres (static hash, built once), fluid particles ('dem' cou
 from __future__ import annotations
 
 import warp as wp
+
+
+@wp.func
+def to_d(v: wp.vec3):
+    return wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
 
 
 @wp.func
@@ -53,7 +59,7 @@ def dem_pair_force(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, w
     root = wp.sqrt(k * m_eff)
     c = 2.0 * restitution_zeta(e) * root
     fn = k * delta - c * vn
-    if fn > 0.0 and vn > 0.0:
+    if fn > 0.0:
         fn = wp.min(fn, wp.max(m_eff * (max_sep - vn) * inv_dt, 0.0))
     f = fn * n
     vt = v_rel - vn * n
@@ -74,8 +80,11 @@ def compute_sphere_contacts(
         has_static: int, static_reach: float,
         fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
         has_fluid: int, fluid_radius: float, fluid_mass: float, fluid_omega2: float,
-        force_out: wp.array(dtype=wp.vec3), torque_out: wp.array(dtype=wp.vec3)):
-    """Contact force [N] and torque about the sphere centre [N m] on each active sphere."""
+        force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
+    """Contact force [N] and torque about the sphere centre [N m] on each active sphere.
+
+    Pair forces are float32 and exact negatives of their mirror; they are summed in float64 so
+    that the per-body totals cancel to float64 rounding (momentum conservation)."""
     s = wp.tid()
     b = sphere_body[s]
     xi = sx[s]
@@ -85,8 +94,8 @@ def compute_sphere_contacts(
     mi = body_sphere_mass[b]
     ei = body_restitution[b]
     mui = body_friction[b]
-    f = wp.vec3(0.0)
-    t = wp.vec3(0.0)
+    f = wp.vec3d(wp.float64(0.0))
+    t = wp.vec3d(wp.float64(0.0))
     zero = wp.vec3(0.0)
     q = wp.hash_grid_query(rigid_grid, xi, ri + rigid_reach)
     j = int(0)
@@ -96,32 +105,32 @@ def compute_sphere_contacts(
             d = xi - sx[j]
             dist = wp.length(d)
             rj = body_radius[bj]
-            if dist < ri + rj:
+            if dist < ri + rj and dist > 0.0:
                 mj = body_sphere_mass[bj]
                 fij = dem_pair_force(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], mi * mj / (mi + mj), k,
                                      wp.min(ei, body_restitution[bj]), wp.min(mui, body_friction[bj]), max_sep, inv_dt)
-                f += fij
-                t += wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij)
+                f += to_d(fij)
+                t += to_d(wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij))
     if has_static:
         qs = wp.hash_grid_query(static_grid, xi, ri + static_reach)
         while wp.hash_grid_query_next(qs, j):
             d = xi - static_x[j]
             dist = wp.length(d)
             rj = static_r[j]
-            if dist < ri + rj:
+            if dist < ri + rj and dist > 0.0:
                 fij = dem_pair_force(d, dist, ri, rj, vi, wi, zero, zero, mi, k, ei, mui, max_sep, inv_dt)
-                f += fij
-                t += wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij)
+                f += to_d(fij)
+                t += to_d(wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij))
     if has_fluid:
         qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
         while wp.hash_grid_query_next(qf, j):
             d = xi - fluid_x[j]
             dist = wp.length(d)
-            if dist < ri + fluid_radius:
+            if dist < ri + fluid_radius and dist > 0.0:
                 m_eff = mi * fluid_mass / (mi + fluid_mass)
                 fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
                                      m_eff * fluid_omega2, ei, 0.0, max_sep, inv_dt)
-                f += fij
-                t += wp.cross((-(ri - 0.5 * ((ri + fluid_radius) - dist)) / dist) * d, fij)
+                f += to_d(fij)
+                t += to_d(wp.cross((-(ri - 0.5 * ((ri + fluid_radius) - dist)) / dist) * d, fij))
     force_out[s] = f
     torque_out[s] = t

@@ -19,12 +19,9 @@ from __future__ import annotations
 import warp as wp
 
 from .boundary import wall_contact_accel
-from .contact import dem_pair_force
+from .contact import dem_pair_force, to_d
 from .fluid import equation_of_state
 from .kernels import poly6, spiky_grad, viscosity_laplacian
-
-
-PRESSURE_FACTOR = wp.constant(float(__import__("os").environ.get("HF_PF", "1.0")))
 
 
 @wp.func
@@ -35,7 +32,7 @@ def moving_boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float
     if dist >= h or dist <= 0.0:
         return wp.vec3(0.0)
     inv_r2 = 1.0 / (rho_i * rho_i)
-    f = -(PRESSURE_FACTOR * grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
+    f = -(grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
     f -= (mass * mu * psi_b * inv_r2 * viscosity_laplacian(dist, h)) * v_rel
     f += mass * wall_contact_accel(r, dist, v_rel, contact_range, contact_k, contact_c)
     return f
@@ -89,18 +86,18 @@ def compute_sample_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: 
                           sample_x: wp.array(dtype=wp.vec3), sample_v: wp.array(dtype=wp.vec3),
                           sample_psi: wp.array(dtype=float), mass: float, mu: float, h: float,
                           grad_correction: float, contact_range: float, contact_k: float, contact_c: float,
-                          force: wp.array(dtype=wp.vec3)):
-    """Force [N] on each moving sample: minus the sum of its pair forces on the fluid."""
+                          force: wp.array(dtype=wp.vec3d)):
+    """Force [N] on each moving sample: minus the sum (float64) of its pair forces on the fluid."""
     s = wp.tid()
     xs = sample_x[s]
     vs = sample_v[s]
-    f = wp.vec3(0.0)
+    f = wp.vec3d(wp.float64(0.0))
     q = wp.hash_grid_query(fluid_grid, xs, h)
     i = int(0)
     while wp.hash_grid_query_next(q, i):
         r = x[i] - xs
-        f -= moving_boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i] - vs, sample_psi[s], mass,
-                                        mu, h, grad_correction, contact_range, contact_k, contact_c)
+        f -= to_d(moving_boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i] - vs, sample_psi[s], mass,
+                                             mu, h, grad_correction, contact_range, contact_k, contact_c))
     force[s] = f
 
 

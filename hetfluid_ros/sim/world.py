@@ -101,17 +101,9 @@ class World:
             self._snapshot.copy_from(self.state)
             body_snapshot = rigid.snapshot()
             self._sync_boundary()
-            fluid_x = self.state.x.numpy() if (self.state.count and rigid.arrays.n) else None
-            contact_dt = rigid.begin_frame(frame_dt, fluid_x, self._last_speed)
-            dt_target = min(self.stable_dt(), contact_dt * self.dt_scale)
-            substeps = max(1, math.ceil(frame_dt / dt_target - 1e-9))
-            dt = frame_dt / substeps
             self.solver.reset_monitors()
-            for _ in range(substeps):
-                self._substep(dt)
-            rigid.integrate_free(substeps, dt)  # CPU work while the GPU runs the queued substeps
+            substeps, dt, bad_bodies, info = self._advance(frame_dt)
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0
-            bad_bodies = rigid.finish_frame(frame_dt)
             if bad == 0 and bad_bodies == 0:
                 break
             retries += 1
@@ -133,9 +125,48 @@ class World:
         self.frame += 1
         self.substeps_total += substeps
         wall = time.perf_counter() - t0
-        self._frame_info = dict(rigid.info, dt=dt, substeps=substeps, retries=retries, wall_ms=1e3 * wall,
+        self._frame_info = dict(info, dt=dt, substeps=substeps, retries=retries, wall_ms=1e3 * wall,
                                 broad_phase=self.model.config.broad_phase, bodies=len(rigid.records))
         return FrameStats(self.frame, self.time, substeps, dt, retries, self._last_speed, wall)
+
+    def _advance(self, frame_dt: float) -> tuple[int, float, int, dict]:
+        """Run one frame's substeps; returns (substeps, smallest dt, diverged bodies, rigid info).
+
+        Without bodies: equal substeps of the fluid's stable dt. With bodies the frame is split
+        into broad-phase windows (``broad_phase_interval``, default one fluid step): each window
+        runs the CPU broad phase, launches its substeps (dt also bounded by the contact limit of
+        the bodies flagged in contact), integrates the free bodies on the CPU meanwhile, and
+        copies the active bodies back.
+        """
+        rigid, cfg = self.rigid, self.model.config
+        dt_fluid = self.stable_dt()
+        if rigid.arrays.n == 0:
+            substeps = max(1, math.ceil(frame_dt / dt_fluid - 1e-9))
+            rigid.begin_frame(frame_dt, None, self._last_speed)
+            for _ in range(substeps):
+                self._substep(frame_dt / substeps)
+            return substeps, frame_dt / substeps, 0, dict(rigid.info, broad_phases=0)
+        interval = cfg.broad_phase_interval or dt_fluid
+        windows = max(1, math.ceil(frame_dt / interval - 1e-9))
+        window = frame_dt / windows
+        total, dt_min, active_sum, bp_ms = 0, math.inf, 0, 0.0
+        for _ in range(windows):
+            fluid_x = self.state.x.numpy() if self.state.count else None
+            contact_dt = rigid.begin_frame(window, fluid_x, self._last_speed)
+            substeps = max(1, math.ceil(window / min(dt_fluid, contact_dt * self.dt_scale) - 1e-9))
+            dt = window / substeps
+            for _ in range(substeps):
+                self._substep(dt)
+            rigid.integrate_free(substeps, dt)  # CPU work while the GPU runs the queued substeps
+            bad_bodies = rigid.finish_frame(window)
+            total += substeps
+            dt_min = min(dt_min, dt)
+            active_sum += rigid.info["active_bodies"] * substeps
+            bp_ms += rigid.info["broad_phase_ms"]
+            if bad_bodies:
+                return total, dt_min, bad_bodies, dict(rigid.info)
+        info = dict(rigid.info, active_bodies=active_sum / total, broad_phase_ms=bp_ms, broad_phases=windows)
+        return total, dt_min, 0, info
 
     def _substep(self, dt: float) -> None:
         rigid = self.rigid

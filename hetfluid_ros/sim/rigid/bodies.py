@@ -94,7 +94,7 @@ def body_shape(spec: BodySpec, radius: float, spacing: float, kernel_radius: flo
     if with_samples:
         lattice = spheres_from_shape(spec.shape, 0.5 * spacing, spec.density, **params)
         src = np.asarray(lattice.centers) + lattice.com_in_source
-        samples = shell_points(src, spacing, SHELL_DEPTH * spacing) - spheres.com_in_source
+        samples = shell_points(src, spacing, SAMPLE_SHELL_DEPTH * spacing) - spheres.com_in_source
     reach = np.linalg.norm(spheres.centers, axis=1).max() + radius
     lo, hi = np.asarray(spheres.centers).min(axis=0) - radius, np.asarray(spheres.centers).max(axis=0) + radius
     if len(samples):
@@ -109,18 +109,22 @@ def body_shape(spec: BodySpec, radius: float, spacing: float, kernel_radius: flo
     return shape
 
 
-import os as _os
-
-SHELL_DEPTH = float(_os.environ.get("HF_SHELL", "2.0"))  # boundary sample shell thickness [spacings]
-PSI_MODE = _os.environ.get("HF_PSI", "lattice")
+SAMPLE_SHELL_DEPTH = 2.0  # boundary sample shell thickness [fluid spacings] (= the kernel radius at h = 2 dx)
 
 
-def sample_psi(samples: np.ndarray, spacing: float, h: float) -> np.ndarray:
-    """Boundary volume per sample per unit rest density [m^3]: Akinci's 1/sum_k W_bk over the
-    body's own samples ('akinci') or the lattice cell volume ('lattice')."""
+def sample_psi(samples: np.ndarray, spacing: float, h: float, akinci: bool = False) -> np.ndarray:
+    """Boundary volume per sample per unit rest density [m^3] (psi = rho0 * this).
+
+    Default: the lattice cell's share 1/sum_lattice W (psi = the fluid particle mass, the
+    convention of the static lattice walls: the shell looks to the fluid like frozen fluid).
+    ``akinci=True``: Akinci's 1/sum_k W_bk over the body's own samples (for a single surface
+    layer; on the thick shell it over-weights the outer layer). Measured on the floating box at
+    dx = 0.02 m (draft vs s*H, SPH half-density surface): lattice shell -0.3 %; a one-layer shell
+    with Akinci psi floats ~0.25 dx higher.
+    """
     from ..kernels import lattice_poly6_sum, poly6_np
 
-    if PSI_MODE == "lattice":
+    if not akinci:
         return np.full(len(samples), 1.0 / lattice_poly6_sum(spacing, h))
     out = np.empty(len(samples))
     for i0 in range(0, len(samples), 512):
@@ -366,10 +370,10 @@ def update_points(body_x: wp.array(dtype=wp.vec3d), body_q: wp.array(dtype=wp.qu
 
 @wp.kernel
 def reduce_wrench(sphere_start: wp.array(dtype=int), sphere_count: wp.array(dtype=int),
-                  sphere_force: wp.array(dtype=wp.vec3), sphere_torque: wp.array(dtype=wp.vec3),
+                  sphere_force: wp.array(dtype=wp.vec3d), sphere_torque: wp.array(dtype=wp.vec3d),
                   sphere_lever: wp.array(dtype=wp.vec3d),
                   sample_start: wp.array(dtype=int), sample_count: wp.array(dtype=int),
-                  sample_force: wp.array(dtype=wp.vec3), sample_lever: wp.array(dtype=wp.vec3d),
+                  sample_force: wp.array(dtype=wp.vec3d), sample_lever: wp.array(dtype=wp.vec3d),
                   force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
     """Segmented reduction: one thread per body sums its contiguous spheres and samples in
     index order (float64, no atomics, so the sum is the same on every run)."""
@@ -378,13 +382,13 @@ def reduce_wrench(sphere_start: wp.array(dtype=int), sphere_count: wp.array(dtyp
     t = wp.vec3d(wp.float64(0.0))
     s0 = sphere_start[k]
     for s in range(s0, s0 + sphere_count[k]):
-        fs = wp.vec3d(wp.float64(sphere_force[s][0]), wp.float64(sphere_force[s][1]), wp.float64(sphere_force[s][2]))
-        ts = wp.vec3d(wp.float64(sphere_torque[s][0]), wp.float64(sphere_torque[s][1]), wp.float64(sphere_torque[s][2]))
+        fs = sphere_force[s]
+        ts = sphere_torque[s]
         f = f + fs
         t = t + cross_d(sphere_lever[s], fs) + ts
     b0 = sample_start[k]
     for b in range(b0, b0 + sample_count[k]):
-        fb = wp.vec3d(wp.float64(sample_force[b][0]), wp.float64(sample_force[b][1]), wp.float64(sample_force[b][2]))
+        fb = sample_force[b]
         f = f + fb
         t = t + cross_d(sample_lever[b], fb)
     force_out[k] = f

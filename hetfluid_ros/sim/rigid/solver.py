@@ -1,11 +1,12 @@
 """The rigid-body side of a step: body registry, broad phase, GPU narrow phase, integration.
 
-Once per frame (:meth:`RigidSolver.begin_frame`) the CPU broad phase flags the dynamic bodies
-that may touch the fluid, another body or static geometry during the frame (AABBs of each
-body's bounding ball, widened by 1.5x its free-flight travel in the frame; the fluid occupancy
-padded by h plus 1.5x the fluid's travel). Only flagged ("active") bodies are uploaded; their
-spheres (and, for the 'boundary' coupling, fluid samples) are hashed every substep and go
-through the narrow phase, the segmented force/torque reduction and the float64 integration
+Once per window of substeps (:meth:`RigidSolver.begin_frame`; the World makes a window one
+fluid CFL step by default) the CPU broad phase flags the dynamic bodies that may touch the
+fluid, another body or static geometry during the window (world AABB of each body's oriented
+box, widened by 1.5x its free-flight travel over the window; the fluid occupancy padded by
+h + dx/2 plus 1.5x the fluid's travel; static contact points grouped into 2h cubes). Only
+flagged ("active") bodies are uploaded; their spheres (and, for the 'boundary' coupling, fluid
+samples) are hashed every substep and go through the narrow phase, the segmented force/torque reduction and the float64 integration
 kernel. The other awake bodies fly free: :meth:`integrate_free` integrates them with numpy
 after the substeps have been launched (so on CUDA this overlaps the queued GPU work), using the
 same arithmetic as the kernel. ``broad_phase='gpu_all'`` makes every awake body active; the
@@ -259,7 +260,12 @@ class RigidSolver:
 
     def begin_frame(self, frame_dt: float, fluid_positions: np.ndarray | None, fluid_speed: float,
                     all_active: bool = False) -> float:
-        """Broad phase and upload for one frame; returns the contact time-step limit [s] (inf if none)."""
+        """Broad phase and upload for one window of ``frame_dt`` [s]; returns the contact
+        time-step limit [s] (inf if no body may touch a body or static geometry).
+
+        fluid_positions: (n,3) host copy of the fluid [m] or None; fluid_speed: its max [m/s];
+        all_active: make every awake body active (as 'gpu_all'), e.g. for diagnostics.
+        """
         a = self.pack()
         self._cpu_bad = 0
         self.bad_count.zero_()
@@ -344,13 +350,13 @@ class RigidSolver:
         self.s_local = buf.put("s_local", a.sphere_local[s_idx], wp.vec3d)
         self.sx, self.sv, self.sw = (buf.get(n, S, wp.vec3) for n in ("sx", "sv", "sw"))
         self.s_lever = buf.get("s_lever", S, wp.vec3d)
-        self.s_force = buf.get("s_force", S, wp.vec3)
-        self.s_torque = buf.get("s_torque", S, wp.vec3)
+        self.s_force = buf.get("s_force", S, wp.vec3d)
+        self.s_torque = buf.get("s_torque", S, wp.vec3d)
         self.p_body = buf.put("p_body", np.repeat(np.arange(k), b_count).astype(i32), int)
         self.p_local = buf.put("p_local", a.sample_local[b_idx], wp.vec3d)
         self.px, self.pv, self.pw = (buf.get(n, B, wp.vec3) for n in ("px", "pv", "pw"))
         self.p_lever = buf.get("p_lever", B, wp.vec3d)
-        self.p_force = buf.get("p_force", B, wp.vec3)
+        self.p_force = buf.get("p_force", B, wp.vec3d)
         self.p_psi = buf.put("p_psi", (self.model.rest_density * a.sample_psi[b_idx]).astype(np.float32), float)
         self.rigid_reach = float(a.radius[active].max(initial=0.0))
 
