@@ -127,7 +127,7 @@ def test_an_input_bag_replayed_drives_a_running_node(running, tmp_path):
     import sys
 
     from std_msgs.msg import Empty
-    from visualization_msgs.msg import Marker, MarkerArray
+    from visualization_msgs.msg import MarkerArray
 
     from hetfluid_ros.ros.recording import SessionRecorder, default_topics
     from test_node_requests import marker

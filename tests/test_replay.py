@@ -15,6 +15,7 @@ from std_msgs.msg import Empty
 from visualization_msgs.msg import Marker, MarkerArray
 
 from hetfluid_ros.cli import render as R
+from hetfluid_ros.io.png import read_png
 from hetfluid_ros.cli.replay import compare_recordings, extract_inputs, resimulate
 from hetfluid_ros.io import convert, mcap_read
 from hetfluid_ros.ros import parameters as P
@@ -177,7 +178,7 @@ def test_republish_at_recorded_pace(live):
 def test_render_png_and_gif(live, tmp_path):
     png, gif = tmp_path / "f.png", tmp_path / "f.gif"
     assert R.render(live["mcap"], png, view="xz", width=200, at_time=0.3) == 1
-    img = R.read_png(png)
+    img = read_png(png)
     assert img.shape[1] == 200 and img.shape[0] > 50
     pixels = img.reshape(-1, 3).astype(int)
     assert (pixels == R.BACKGROUND).all(axis=1).mean() > 0.05  # some background

@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from ..sim.device import resolve_device
+from .report import write_result
 
 
 def _cases() -> dict:
@@ -75,10 +75,7 @@ def main(argv=None) -> int:
         from . import perf
 
         result = perf.run(args.particles, device, args.frames, args.compare_example)
-        print(json.dumps(result, indent=2))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, args.json, echo=args.suite == "perf")
     return 0
 
 

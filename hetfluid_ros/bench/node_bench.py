@@ -22,6 +22,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
 from ..io.convert import diagnostic_values
+from .report import write_result
 
 STATUS_HZ = 2.0
 
@@ -92,9 +93,7 @@ def main(argv=None) -> int:
         rclpy.shutdown()
     result = {"suite": "node", "device": args.device, "particles_requested": args.particles, "runs": runs,
               "logging_cost": 1.0 - runs[1]["steps_per_s"] / runs[0]["steps_per_s"]}
-    print(json.dumps(result, indent=2))
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, args.json)
     return 0
 
 

@@ -6,7 +6,6 @@ time is excluded (one warm-up frame each) and the device is synchronised before 
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np

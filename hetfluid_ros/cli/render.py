@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import convert, mcap_read
-from ..io.png import read_png, write_png  # noqa: F401  (read_png: re-exported for tests)
+from ..io.png import write_png
 
 BACKGROUND = np.array([250, 250, 247], np.uint8)
 STATIC_RGB = np.array([200, 200, 206], float)
