@@ -58,7 +58,7 @@ def spawn_plan(with_mesh: bool = True) -> list[tuple[float, MarkerArray]]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="hetfluid-demo", description=__doc__)
     p.add_argument("--out", default="out", help="output folder (default out/)")
-    p.add_argument("--duration", type=float, help="simulated seconds (default 3 on CPU, 6 on a GPU)")
+    p.add_argument("--duration", type=float, help="simulated seconds (default 2.5 on CPU, 6 on a GPU)")
     p.add_argument("--device", default="auto")
     p.add_argument("--no-mesh", action="store_true", help="primitives only (portable recordings: no mesh file path)")
     p.add_argument("--full", action="store_true", help="on a CPU too: the scene's own resolution and contacts (slow)")
@@ -78,7 +78,9 @@ def main(argv=None) -> int:
     from ..sim.device import resolve_device
 
     device = resolve_device(args.device)
-    duration = args.duration or (3.0 if device == "cpu" else 6.0)
+    # CPU: 2.5 s; at the CPU settings (soft contacts) a body squeezes fluid against a wall near t = 2.7 s
+    # and the step diverges (an open problem, see the README)
+    duration = args.duration or (2.5 if device == "cpu" else 6.0)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "demo.mcap"
@@ -106,6 +108,8 @@ def main(argv=None) -> int:
             if st.name == "hetfluid: simulation":
                 v = convert.diagnostic_values(st)
                 status["values"] = v
+                if "error" in v:  # diverged: the node waits for ~/reset, which a bounded demo never sends
+                    status["error"] = v["error"]
                 if float(v["frames_per_s"]) > 0:
                     status["history"].append(v)
                 print(f"  t={float(v['sim_time_s']):5.2f} s  {float(v['steps_per_s']):7.1f} steps/s  "
@@ -133,6 +137,11 @@ def main(argv=None) -> int:
     try:
         while node_proc.poll() is None:
             rclpy.spin_once(client, timeout_sec=0.05)
+            if "error" in status:
+                print(f"demo: the simulation diverged: {status['error']}; stopping the node", file=sys.stderr)
+                node_proc.send_signal(signal.SIGINT)  # the recording is closed on the way out
+                node_proc.wait(timeout=120)
+                return 3
             if not started and spawn.get_subscription_count() > 0 and pause.service_is_ready():
                 pause.call_async(SetBool.Request(data=False))  # the node starts paused
                 started = True

@@ -265,6 +265,9 @@ class HetfluidNode(Node):
                         step_cmd.results[:] = [False, f"diverged: {exc}"]
                         step_cmd.done.set()
                     continue
+                if stats.retries:
+                    self.get_logger().warning(f"frame {runner.frame_index}: unstable step, retried {stats.retries}x "
+                                              f"with a smaller dt (now {stats.dt:.2e} s)")
                 meter.add(stats, runner.frame_dt)
                 due = due_outputs(self.settings, runner.frame_index, runner.frame_dt)
                 meter.clouds += "cloud" in due

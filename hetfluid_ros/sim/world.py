@@ -120,7 +120,7 @@ class World:
             self._last_speed = float(self.solver.max_speed.numpy()[0])
             self._last_accel = float(self.solver.max_accel.numpy()[0])
         if retries == 0:
-            self.dt_scale = min(1.0, self.dt_scale * 1.25)
+            self.dt_scale = min(1.0, self.dt_scale * 2.0)  # undo one cut per good frame
         self.time += frame_dt
         self.frame += 1
         self.substeps_total += substeps
@@ -146,7 +146,8 @@ class World:
             for _ in range(substeps):
                 self._substep(frame_dt / substeps)
             return substeps, frame_dt / substeps, 0, dict(rigid.info, broad_phases=0)
-        interval = cfg.broad_phase_interval or dt_fluid
+        # windows follow the *uncut* fluid step: after a dt cut the substeps multiply, not the broad phases
+        interval = cfg.broad_phase_interval or dt_fluid / self.dt_scale
         windows = max(1, math.ceil(frame_dt / interval - 1e-9))
         window = frame_dt / windows
         total, dt_min, active_sum, bp_ms = 0, math.inf, 0, 0.0
