@@ -48,3 +48,26 @@ def test_dam_break_front_advances_monotonically(dam_break_quick):
 def test_experimental_data_is_read():
     ko = load_front_data("KO96_exp")
     assert ko.shape[1] == 2 and ko[0, 1] == 1.0 and len(ko) >= 8
+
+
+def test_isolated_fast_particle_flies_ballistically_without_divergence():
+    """A drop with nothing in its kernel is exact free flight: no runaway, no dt collapse."""
+    from hetfluid_ros.sim.config import SolverConfig
+    from hetfluid_ros.sim.model import ModelBuilder
+    from hetfluid_ros.sim.world import World
+
+    b = ModelBuilder(SolverConfig(spacing=0.02, viscosity=0.5))
+    b.add_fluid_box((0, 0, 0), (0.1, 0.1, 0.06))
+    b.add_tank((0, 0, 0), (0.1, 0.1, 0.2))
+    b.add_fluid_box((5.0, 5.0, 0.3), (5.02, 5.02, 0.32), velocity=(0.0, 0.0, -60.0))  # one lone particle
+    world = World(b.finalize("cpu"))
+    assert world.model.max_speed < 60.0
+    lone = int(np.argmax(world.positions()[:, 0]))
+    z0 = float(world.positions()[lone, 2])
+    for _ in range(3):
+        stats = world.step_frame()
+        assert stats.retries == 0
+        assert stats.dt > 1e-4  # the lone particle's 60 m/s does not enter the CFL limit
+    lone = int(np.argmax(world.positions()[:, 0]))
+    t = world.time
+    assert world.positions()[lone, 2] == pytest.approx(z0 - 60.0 * t - 0.5 * 9.81 * t * t, abs=2e-3)

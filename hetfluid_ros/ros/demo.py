@@ -58,7 +58,7 @@ def spawn_plan(with_mesh: bool = True) -> list[tuple[float, MarkerArray]]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="hetfluid-demo", description=__doc__)
     p.add_argument("--out", default="out", help="output folder (default out/)")
-    p.add_argument("--duration", type=float, help="simulated seconds (default 2.5 on CPU, 6 on a GPU)")
+    p.add_argument("--duration", type=float, help="simulated seconds (default 3 on CPU, 6 on a GPU)")
     p.add_argument("--device", default="auto")
     p.add_argument("--no-mesh", action="store_true", help="primitives only (portable recordings: no mesh file path)")
     p.add_argument("--full", action="store_true", help="on a CPU too: the scene's own resolution and contacts (slow)")
@@ -78,9 +78,7 @@ def main(argv=None) -> int:
     from ..sim.device import resolve_device
 
     device = resolve_device(args.device)
-    # CPU: 2.5 s; at the CPU settings (soft contacts) a body squeezes fluid against a wall near t = 2.7 s
-    # and the step diverges (an open problem, see the README)
-    duration = args.duration or (2.5 if device == "cpu" else 6.0)
+    duration = args.duration or (3.0 if device == "cpu" else 6.0)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "demo.mcap"

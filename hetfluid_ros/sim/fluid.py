@@ -11,7 +11,7 @@ import warp as wp
 
 from .boundary import WALL_CONTACT_RANGE, BoundarySet, wall_contact_accel, wall_contact_gains
 from .hashing import SpatialHash
-from .kernels import poly6, poly6_grad, poly6_laplacian, spiky_grad, viscosity_laplacian
+from .kernels import POLY6_FACTOR, poly6, poly6_grad, poly6_laplacian, spiky_grad, viscosity_laplacian
 from .model import EOS_TAIT, Model
 from .state import State
 
@@ -109,6 +109,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
 
 @wp.kernel
 def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3),
+                        rho: wp.array(dtype=float), isolated_density: float,
                         dt: float, integrator: int, speed_limit: float,
                         max_speed: wp.array(dtype=float), max_accel: wp.array(dtype=float),
                         bad_count: wp.array(dtype=int)):
@@ -123,11 +124,15 @@ def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), 
     v[i] = v_new
     speed = wp.length(v_new)
     accel = wp.length(ai)
-    # max is order-independent, so these atomics keep runs reproducible
-    wp.atomic_max(max_speed, 0, speed)
-    wp.atomic_max(max_accel, 0, accel)
-    if not (wp.isfinite(speed) and wp.isfinite(x[i][0] + x[i][1] + x[i][2])) or speed > speed_limit:
-        wp.atomic_add(bad_count, 0, 1)
+    finite = wp.isfinite(speed) and wp.isfinite(x[i][0] + x[i][1] + x[i][2])
+    # a particle with nothing in its kernel (a splash drop in free fall) moves ballistically and
+    # exactly: its speed neither limits dt nor counts as a runaway; non-finite values always count
+    if rho[i] > isolated_density or not finite:
+        # max is order-independent, so these atomics keep runs reproducible
+        wp.atomic_max(max_speed, 0, speed)
+        wp.atomic_max(max_accel, 0, accel)
+        if not finite or speed > speed_limit:
+            wp.atomic_add(bad_count, 0, 1)
 
 
 class FluidSolver:
@@ -141,6 +146,8 @@ class FluidSolver:
         self.stiffness = model.tait_stiffness if model.eos == EOS_TAIT else cfg.mueller_stiffness
         self.contact_range = WALL_CONTACT_RANGE * cfg.spacing
         self.contact_k, self.contact_c = wall_contact_gains(model.sound_speed, model.h)
+        # the density of a particle alone (its own kernel only), with a margin for float rounding
+        self.isolated_density = 1.001 * model.particle_mass * POLY6_FACTOR / model.h**3
         self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
         with wp.ScopedDevice(model.device):
             self.max_speed = wp.zeros(1, dtype=float)
@@ -186,7 +193,8 @@ class FluidSolver:
         n = state.count
         if n == 0:
             return
-        wp.launch(integrate_particles, n, [state.x, state.v, state.a, dt, self.integrator, self.model.max_speed,
+        wp.launch(integrate_particles, n, [state.x, state.v, state.a, state.rho, self.isolated_density, dt,
+                                           self.integrator, self.model.max_speed,
                                            self.max_speed, self.max_accel, self.bad_count],
                   device=self.model.device)
 
