@@ -15,7 +15,8 @@ from hetfluid_ros.ros.runner import (FLUID_ADD, RESET, SPAWN, OutputSettings, Si
                                      due_outputs, period_frames)
 from hetfluid_ros.sim.scenes import load_scene
 
-TEAPOT = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "teapot_newell_original.obj"
+# the package ships this mesh, so the tests need nothing outside the checkout
+TEAPOT = Path(__file__).resolve().parents[1] / "hetfluid_ros" / "sim" / "scenes" / "meshes" / "teapot.obj"
 TINY_SCENE = """
 name: tiny
 parameters: {spacing: 0.03, viscosity: 0.5}
