@@ -31,6 +31,26 @@ def wall_contact_accel(r: wp.vec3, dist: float, v_rel: wp.vec3, contact_range: f
     return (stiffness * (contact_range - dist) - damping * vn) * n
 
 
+@wp.func
+def boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float, v_rel: wp.vec3, psi_b: float,
+                        friction_b: float, mass: float, mu: float, h: float, grad_correction: float,
+                        contact_range: float, contact_k: float, contact_c: float):
+    """Force [N] on fluid particle i from boundary sample b (static or moving); r = x_i - x_b,
+    v_rel = v_i - v_b. The sample receives exactly minus this.
+
+    Pressure: Akinci 2012 eq. 10, -m psi_b p_i/rho_i^2 gradW (the "full mirror" 2 p_i/rho_i^2 of a
+    frozen-fluid wall grows unstable next to walls; measured); viscosity scaled by the sample's
+    friction; the short-range contact spring for isolated particles.
+    """
+    if dist >= h or dist <= 0.0:
+        return wp.vec3(0.0)
+    inv_r2 = 1.0 / (rho_i * rho_i)
+    f = -(grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
+    f -= (mass * mu * friction_b * psi_b * inv_r2 * viscosity_laplacian(dist, h)) * v_rel
+    f += mass * wall_contact_accel(r, dist, v_rel, contact_range, contact_k, contact_c)
+    return f
+
+
 @wp.kernel
 def compute_akinci_psi(grid: wp.uint64, xb: wp.array(dtype=wp.vec3), rho0: float, h: float,
                        psi: wp.array(dtype=float)):
@@ -68,13 +88,8 @@ def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v
     i = int(0)
     while wp.hash_grid_query_next(q, i):
         r = x[i] - xb_
-        dist = wp.length(r)
-        if dist < h and dist > 0.0:
-            ri = rho[i]
-            # fluid i feels -m psi p_i/rho_i^2 gradW and mu*friction*psi*(0 - v_i)/rho_i^2 lapW
-            f += (grad_correction * mass * psi[b] * p[i] / (ri * ri)) * spiky_grad(r, dist, h)
-            f += (mass * mu * friction[b] * psi[b] / (ri * ri) * viscosity_laplacian(dist, h)) * v[i]
-            f -= mass * wall_contact_accel(r, dist, v[i], contact_range, contact_k, contact_c)
+        f -= boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i], psi[b], friction[b], mass, mu, h,
+                                 grad_correction, contact_range, contact_k, contact_c)
     force[b] = f
 
 

@@ -32,6 +32,13 @@ def to_d(v: wp.vec3):
 
 
 @wp.func
+def contact_torque(d: wp.vec3, dist: float, ri: float, rj: float, f: wp.vec3):
+    """Torque (float64) about sphere i's centre of force f acting at the middle of the overlap; d = x_i - x_j."""
+    lever = (-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d
+    return to_d(wp.cross(lever, f))
+
+
+@wp.func
 def restitution_zeta(e: float):
     """Damping ratio of a linear spring-dashpot with restitution e in (0, 1]."""
     le = wp.log(e)
@@ -110,7 +117,7 @@ def compute_sphere_contacts(
                 fij = dem_pair_force(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], mi * mj / (mi + mj), k,
                                      wp.min(ei, body_restitution[bj]), wp.min(mui, body_friction[bj]), max_sep, inv_dt)
                 f += to_d(fij)
-                t += to_d(wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij))
+                t += contact_torque(d, dist, ri, rj, fij)
     if has_static:
         qs = wp.hash_grid_query(static_grid, xi, ri + static_reach)
         while wp.hash_grid_query_next(qs, j):
@@ -120,7 +127,7 @@ def compute_sphere_contacts(
             if dist < ri + rj and dist > 0.0:
                 fij = dem_pair_force(d, dist, ri, rj, vi, wi, zero, zero, mi, k, ei, mui, max_sep, inv_dt)
                 f += to_d(fij)
-                t += to_d(wp.cross((-(ri - 0.5 * ((ri + rj) - dist)) / dist) * d, fij))
+                t += contact_torque(d, dist, ri, rj, fij)
     if has_fluid:
         qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
         while wp.hash_grid_query_next(qf, j):
@@ -131,6 +138,6 @@ def compute_sphere_contacts(
                 fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
                                      m_eff * fluid_omega2, ei, 0.0, max_sep, inv_dt)
                 f += to_d(fij)
-                t += to_d(wp.cross((-(ri - 0.5 * ((ri + fluid_radius) - dist)) / dist) * d, fij))
+                t += contact_torque(d, dist, ri, fluid_radius, fij)
     force_out[s] = f
     torque_out[s] = t

@@ -18,24 +18,10 @@ from __future__ import annotations
 
 import warp as wp
 
-from .boundary import wall_contact_accel
+from .boundary import boundary_pair_force
 from .contact import dem_pair_force, to_d
 from .fluid import equation_of_state
-from .kernels import poly6, spiky_grad, viscosity_laplacian
-
-
-@wp.func
-def moving_boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float, v_rel: wp.vec3,
-                               psi_b: float, mass: float, mu: float, h: float, grad_correction: float,
-                               contact_range: float, contact_k: float, contact_c: float):
-    """Force [N] on fluid particle i from a moving boundary sample b; r = x_i - x_b, v_rel = v_i - v_b."""
-    if dist >= h or dist <= 0.0:
-        return wp.vec3(0.0)
-    inv_r2 = 1.0 / (rho_i * rho_i)
-    f = -(grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
-    f -= (mass * mu * psi_b * inv_r2 * viscosity_laplacian(dist, h)) * v_rel
-    f += mass * wall_contact_accel(r, dist, v_rel, contact_range, contact_k, contact_c)
-    return f
+from .kernels import poly6
 
 
 @wp.kernel
@@ -75,8 +61,8 @@ def add_sample_accel(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.ar
     b = int(0)
     while wp.hash_grid_query_next(q, b):
         r = xi - sample_x[b]
-        f += moving_boundary_pair_force(r, wp.length(r), rho[i], p[i], vi - sample_v[b], sample_psi[b], mass,
-                                        mu, h, grad_correction, contact_range, contact_k, contact_c)
+        f += boundary_pair_force(r, wp.length(r), rho[i], p[i], vi - sample_v[b], sample_psi[b], 1.0, mass,
+                                 mu, h, grad_correction, contact_range, contact_k, contact_c)
     a[i] = a[i] + f / mass
 
 
@@ -96,8 +82,8 @@ def compute_sample_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: 
     i = int(0)
     while wp.hash_grid_query_next(q, i):
         r = x[i] - xs
-        f -= to_d(moving_boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i] - vs, sample_psi[s], mass,
-                                             mu, h, grad_correction, contact_range, contact_k, contact_c))
+        f -= to_d(boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i] - vs, sample_psi[s], 1.0, mass,
+                                      mu, h, grad_correction, contact_range, contact_k, contact_c))
     force[s] = f
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .boundary import WALL_CONTACT_RANGE, BoundarySet, wall_contact_accel, wall_contact_gains
+from .boundary import WALL_CONTACT_RANGE, BoundarySet, boundary_pair_force, wall_contact_gains
 from .hashing import SpatialHash
 from .kernels import POLY6_FACTOR, poly6, poly6_grad, poly6_laplacian, spiky_grad, viscosity_laplacian
 from .model import EOS_TAIT, Model
@@ -68,7 +68,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
     p_i = p[i]
     f_pressure = wp.vec3(0.0)
     f_visc = wp.vec3(0.0)
-    a_contact = wp.vec3(0.0)
+    f_wall = wp.vec3(0.0)  # force [N] from static boundary samples
     normal = wp.vec3(0.0)  # colour-field gradient
     curvature_sum = float(0.0)  # colour-field Laplacian
     q = wp.hash_grid_query(fluid_grid, xi, h)
@@ -92,19 +92,14 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
         b = int(0)
         while wp.hash_grid_query_next(qb, b):
             r = xi - xb[b]
-            dist = wp.length(r)
-            if dist < h:
-                # Akinci 2012 eq. 10: -psi_b p_i/rho_i^2 gradW per unit mass. (The "full mirror"
-                # 2 p_i/rho_i^2 of a frozen-fluid wall grows unstable next to walls; measured.)
-                f_pressure -= (psi[b] * p_i / rhoi) * spiky_grad(r, dist, h)
-                f_visc -= (friction[b] * psi[b] * viscosity_laplacian(dist, h) / rhoi) * vi
-                a_contact += wall_contact_accel(r, dist, vi, contact_range, contact_k, contact_c)
+            f_wall += boundary_pair_force(r, wp.length(r), rhoi, p_i, vi, psi[b], friction[b], mass, mu, h,
+                                          grad_correction, contact_range, contact_k, contact_c)
     f = grad_correction * f_pressure + mu * f_visc
     if sigma > 0.0:
         n_len = wp.length(normal)
         if n_len > surface_threshold:
             f -= (sigma * curvature_sum / n_len) * normal
-    a_out[i] = f / rhoi + a_contact + gravity
+    a_out[i] = f / rhoi + f_wall / mass + gravity
 
 
 @wp.kernel
