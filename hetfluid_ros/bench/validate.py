@@ -101,9 +101,11 @@ def case_hydrostatic(device: str = "cpu", quick: bool = False, progress: bool = 
 
 
 def count_escaped(world: World, tank: dict) -> int:
+    """Fluid particles outside an open-top tank: below its floor or beyond a side wall."""
     x = world.positions()
     lo, hi = tank["lo"], tank["hi"]
-    return int(np.sum(np.any((x < lo) | (x[:, :2] > hi[:2]).any(axis=1, keepdims=True), axis=1)))
+    outside = np.any(x < lo, axis=1) | np.any(x[:, :2] > hi[:2], axis=1)
+    return int(outside.sum())
 
 
 # -- dam break -----------------------------------------------------------------------------------
