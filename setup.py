@@ -21,6 +21,7 @@ setup(
         "warp-lang==1.19.0",
         "numpy==2.4.6",
         "trimesh==5.2.4",
+        "charset-normalizer==3.5.2",  # trimesh sniffs text mesh files with it (else: a confusing ImportError)
         "mcap==1.6.0",
         "zstandard==0.26.0",  # MCAP chunk compression (zstd)
         "PyYAML==6.0.4",
@@ -28,7 +29,7 @@ setup(
         "ros-jazzy-common-interfaces==5.3.6",
     ],
     # rosbags: an independent ROS 2 bag/MCAP reader that checks our recordings decode
-    extras_require={"test": ["pytest==9.2.0", "rosbags==0.11.9"]},
+    extras_require={"test": ["pytest==9.2.0", "rosbags==0.11.9", "hypothesis==6.170.15"]},
     zip_safe=True,
     maintainer="hetfluid_ros developers",
     description="GPU SPH fluid + rigid-body simulation node for ROS 2 Jazzy (NVIDIA Warp).",
