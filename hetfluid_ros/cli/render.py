@@ -6,6 +6,11 @@ coloured by speed (dark blue = still, up to white at ``--vmax``), bodies are dra
 recorded markers (box, sphere, cylinder, mesh) in their recorded poses, static scene geometry
 (from the scene in the recording's metadata) in grey. Orthographic views: ``xz`` (side, default),
 ``xy`` (top), ``yz`` (end) or ``iso``. No plotting library: PNG via zlib, GIF with its own LZW.
+
+An unfinished recording (a killed node) is drawn as far as it is readable, with a one-line warning
+on stderr. Errors (a missing, empty or non-MCAP input, a recording without clouds) end with one
+line on stderr and exit code 2. An existing ``--out`` file is replaced only with ``--overwrite``;
+the input recording itself or a folder is never written over.
 """
 
 from __future__ import annotations
@@ -38,7 +43,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=48, help="GIF: most frames (default 48)")
     p.add_argument("--fps", type=float, default=12.0, help="GIF: frames per second (default 12)")
     p.add_argument("--vmax", type=float, help="speed shown white [m/s] (default: 99th percentile)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out image")
     return p
+
+
+def _error(message) -> int:
+    print(f"hetfluid-render: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _refuse_output(out: Path, input_path: Path, overwrite: bool) -> str | None:
+    """Why writing ``out`` would clobber something (None if it would not)."""
+    if out.is_dir():
+        return f"--out {out} is a folder"
+    if out.exists() and input_path.exists() and out.resolve() == input_path.resolve():
+        return f"--out {out} is the input recording"
+    if out.exists() and not overwrite:
+        return f"{out} exists; pass --overwrite to replace it"
+    return None
 
 
 def main(argv=None) -> int:
@@ -48,14 +70,23 @@ def main(argv=None) -> int:
         print("hetfluid-render: error: --out must end in .png or .gif", file=sys.stderr)
         return 2
     if not Path(args.input).is_file():
-        print(f"hetfluid-render: error: no such file {args.input!r}", file=sys.stderr)
-        return 2
+        return _error(f"{args.input!r} is a folder, not a recording" if Path(args.input).is_dir()
+                      else f"no such file {args.input!r}")
+    refusal = _refuse_output(out, Path(args.input), args.overwrite)
+    if refusal:
+        return _error(refusal)
+    if not (args.width >= 16 and args.frames >= 1 and args.fps > 0):
+        return _error("--width must be >= 16, --frames >= 1 and --fps > 0")
     try:
+        check = mcap_read.check(args.input)
+        if check.warning():
+            print(f"hetfluid-render: warning: {check.warning()}", file=sys.stderr)
         n = render(args.input, out, view=args.view, width=args.width, at_time=args.time, max_frames=args.frames,
                    fps=args.fps, vmax=args.vmax)
-    except ValueError as exc:
-        print(f"hetfluid-render: error: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:  # RecordingError (a damaged file), no clouds
+        return _error(exc)
+    except OSError as exc:  # the output folder cannot be created or written
+        return _error(f"{exc.filename}: {exc.strerror}" if exc.filename else exc)
     print(f"wrote {out} ({n} frame{'s' if n != 1 else ''})")
     return 0
 
@@ -64,7 +95,13 @@ def main(argv=None) -> int:
 def _topics(path) -> dict:
     meta = mcap_read.read_metadata(path).get("hetfluid", {})
     if "topics" in meta:
-        return json.loads(meta["topics"])
+        try:
+            topics = json.loads(meta["topics"])
+        except ValueError:
+            topics = None
+        if not isinstance(topics, dict):
+            raise mcap_read.RecordingError(f"{path}: metadata 'topics' is not a JSON object")
+        return topics
     infos = mcap_read.list_topics(path)
     pick = lambda suffix, t: next((i.topic for i in infos if i.topic.endswith(suffix) and i.type_name == t), None)  # noqa: E731
     return {"cloud": pick("fluid/points", "sensor_msgs/msg/PointCloud2"),
@@ -86,6 +123,8 @@ def static_points(path) -> np.ndarray:
                 p.write_text(meta["scene_yaml"])
                 scene_arg = str(p)
             overrides = json.loads(meta.get("solver_overrides", "{}"))
+            if not isinstance(overrides, dict):
+                raise ValueError("solver_overrides is not a JSON object")
             builder = load_scene(scene_arg, overrides).builder()
     except (SceneError, ValueError, OSError):
         return np.zeros((0, 3))

@@ -10,6 +10,13 @@ node.
 world from IN's metadata (scene, device, parameters), applies IN's recorded requests at their
 recorded frames and writes a new recording. On the same device the body poses and fluid clouds
 equal the recorded ones bit for bit; ``--compare`` checks that and exits 1 on a difference.
+
+``hetfluid-replay --recover IN.mcap OUT.mcap`` rewrites an unfinished recording (a node killed
+with SIGKILL, a crash, a full disk) as a complete, indexed MCAP file holding everything readable.
+Every mode reads an unfinished IN as far as it is readable, with a one-line warning on stderr.
+
+Errors (a missing, empty, truncated-beyond-use or non-MCAP input; an output path that exists)
+end with one line on stderr and exit code 2. Output files are never overwritten.
 """
 
 from __future__ import annotations
@@ -28,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hetfluid-replay", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", help="recording (.mcap) written by the hetfluid node or hetfluid-sim --mcap")
+    p.add_argument("output", nargs="?", help="with --recover: the complete recording to write (or use --out)")
+    p.add_argument("--recover", action="store_true",
+                   help="write the readable part of an unfinished or damaged IN as a complete MCAP file")
     p.add_argument("--resimulate", action="store_true", help="re-run the simulation instead of republishing")
     p.add_argument("--out", help="output recording of --resimulate (required with it); with --inputs-only and "
                    "without --resimulate: write the requests and metadata only (an input bag) instead of publishing")
@@ -45,21 +55,54 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _error(message) -> int:
+    print(f"hetfluid-replay: error: {message}", file=sys.stderr)
+    return 2
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.output and not args.recover:
+        return _error(f"unexpected argument {args.output!r} (an output file is given with --out)")
     if not Path(args.input).is_file():
-        print(f"hetfluid-replay: error: no such file {args.input!r}", file=sys.stderr)
-        return 2
+        return _error(f"{args.input!r} is a folder, not a recording" if Path(args.input).is_dir()
+                      else f"no such file {args.input!r}")
+    try:
+        check = mcap_read.check(args.input)
+        if check.warning():
+            print(f"hetfluid-replay: warning: {check.warning()}", file=sys.stderr)
+        if args.recover:
+            return _recover(args.input, args.output or args.out)
+        return _run(args)
+    except mcap_read.RecordingError as exc:
+        return _error(exc)
+    except OSError as exc:  # FileExistsError for an output that exists, a missing folder, a full disk
+        return _error(f"{exc.filename or args.input}: {exc.strerror or exc}" if exc.filename else exc)
+
+
+def _recover(in_path, out_path) -> int:
+    from ..io.mcap_recover import recover
+
+    if not out_path:
+        return _error("--recover needs an output file: hetfluid-replay --recover IN.mcap OUT.mcap")
+    result = recover(in_path, out_path)
+    dropped = (f"; {result.messages_without_channel} messages left out (their channel was in a damaged chunk)"
+               if result.messages_without_channel else "")
+    until = result.report.last_log_time_ns
+    print(f"recovered {result.messages_written} messages from {result.report.chunks} chunks"
+          + ("" if until is None else f" (up to log time {until / 1e9:.3f} s)") + f"{dropped} -> {out_path}")
+    return 0
+
+
+def _run(args) -> int:
     if args.resimulate:
         if not args.out:
-            print("hetfluid-replay: error: --resimulate needs --out OUT.mcap", file=sys.stderr)
-            return 2
+            return _error("--resimulate needs --out OUT.mcap")
         try:
             summary = resimulate(args.input, args.out, device=args.device, frames=args.frames,
                                  progress=not args.quiet)
-        except (ValueError, KeyError, FileExistsError) as exc:
-            print(f"hetfluid-replay: error: {exc}", file=sys.stderr)
-            return 2
+        except (ValueError, KeyError) as exc:  # RecordingError and SceneError are ValueErrors
+            return _error(exc)
         print(f"resimulated {summary['frames']} frames ({summary['requests']} requests) on {summary['device']} "
               f"in {summary['wall_s']:.1f} s -> {args.out}")
         if args.compare:
@@ -70,14 +113,12 @@ def main(argv=None) -> int:
     if args.inputs_only and args.out:
         try:
             n = extract_inputs(args.input, args.out)
-        except (ValueError, KeyError, FileExistsError) as exc:
-            print(f"hetfluid-replay: error: {exc}", file=sys.stderr)
-            return 2
+        except (ValueError, KeyError) as exc:
+            return _error(exc)
         print(f"wrote {n} requests and the run metadata to {args.out}")
         return 0
-    if args.rate <= 0:
-        print("hetfluid-replay: error: --rate must be positive", file=sys.stderr)
-        return 2
+    if not args.rate > 0:
+        return _error("--rate must be positive")
     return republish(args.input, rate=args.rate, inputs_only=args.inputs_only, topics=args.topics,
                      wait_s=args.wait, quiet=args.quiet)
 
@@ -89,10 +130,22 @@ def recording_setup(path) -> dict:
 
     meta = mcap_read.read_metadata(path)
     if METADATA_NAME not in meta:
-        raise ValueError(f"{path}: no '{METADATA_NAME}' metadata record: not a hetfluid recording")
+        raise mcap_read.RecordingError(f"{path}: no '{METADATA_NAME}' metadata record: not a hetfluid recording")
     m = meta[METADATA_NAME]
-    return {"meta": m, "parameters": json.loads(m["parameters"]), "overrides": json.loads(m["solver_overrides"]),
-            "topics": json.loads(m["topics"]), "summary": meta.get(SUMMARY_NAME, {})}
+    setup = {"meta": m, "summary": meta.get(SUMMARY_NAME, {})}
+    for key, field in (("parameters", "parameters"), ("overrides", "solver_overrides"), ("topics", "topics")):
+        try:
+            setup[key] = json.loads(m[field])
+        except KeyError:
+            raise mcap_read.RecordingError(f"{path}: metadata record '{METADATA_NAME}' lacks {field!r}") from None
+        except ValueError:
+            raise mcap_read.RecordingError(f"{path}: metadata {field!r} is not valid JSON") from None
+        if not isinstance(setup[key], dict):
+            raise mcap_read.RecordingError(f"{path}: metadata {field!r} is not a JSON object")
+    for field in ("scene", "device"):
+        if field not in m:
+            raise mcap_read.RecordingError(f"{path}: metadata record '{METADATA_NAME}' lacks {field!r}")
+    return setup
 
 
 def _scene_for(meta: dict, overrides: dict, tmpdir: str):
@@ -133,8 +186,12 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
                 for m in mcap_read.iter_messages(in_path, list(kind_of))]
     if frames is None:
         summary = setup["summary"]
+        output_topics = {topics[k] for k in OUTPUT_TOPICS if k in topics}
         if "frames" in summary:
             frames = int(summary["frames"])
+        elif any(t.message_count for t in mcap_read.list_topics(in_path) if t.topic in output_topics):
+            # an unfinished (recovered) run: as far as it got
+            frames = mcap_read.log_time_range(in_path)[1] // runner.frame_dt_ns
         elif float(params.get("duration", 0)) > 0:
             frames = int(round(float(params["duration"]) / runner.frame_dt))
         else:

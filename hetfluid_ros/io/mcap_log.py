@@ -6,6 +6,13 @@ complete message definition (see ``msg_defs``); one channel per topic, message e
 with channel metadata ``offered_qos_profiles`` (YAML, as rosbag2_storage/src/rosbag2_storage/qos.cpp
 encodes it for bag metadata version 9) and ``topic_type_hash``; compressed chunks with message
 indexes and a summary section, so any MCAP/ROS 2 reader (rosbags, Foxglove) can decode it.
+
+Durability: the file is never more than ``flush_interval_s`` (default 1 s) behind. The writer closes
+the open chunk on that time bound as well as on its size, and hands the bytes to the OS after each
+chunk and after each metadata record, so a killed process (SIGKILL, a crash) leaves every chunk
+closed up to the last second, plus the header, schemas, channels and metadata: everything
+``mcap_read`` / ``hetfluid-replay --recover`` need. The summary is written only by close(). The OS
+still holds the bytes in its page cache: a power loss may cost more (no fsync).
 """
 
 import atexit
@@ -190,7 +197,8 @@ class McapRecorder:
     thread or from ``__exit__`` - it takes no lock the writer thread needs, so it cannot deadlock
     against an interrupted write(). A write() that a signal handler's close() overtook raises
     RecorderClosedError instead of being lost silently. A recorder still open at interpreter exit
-    is closed by an atexit hook; only SIGKILL or os._exit leave a file without its summary.
+    is closed by an atexit hook; only SIGKILL or os._exit leave a file without its summary, and
+    such a file still holds every chunk flushed up to ``flush_interval_s`` before the end.
     The node installs SIGINT/SIGTERM handlers (or relies on rclpy's) that lead to close().
 
     Thread safety: write(), add_topic() and add_metadata() may be called from several threads.
@@ -204,6 +212,7 @@ class McapRecorder:
         chunk_size_bytes: int = 1024 * 1024,
         max_queue_bytes: int = 256 * 1024 * 1024,
         max_block_s: float = 0.5,
+        flush_interval_s: float = 1.0,
     ) -> None:
         """Create the file (refusing to overwrite one) and start the writer thread.
 
@@ -213,6 +222,9 @@ class McapRecorder:
             chunk_size_bytes: uncompressed size at which a chunk is closed [bytes].
             max_queue_bytes: payload that may wait for the writer before write() waits [bytes].
             max_block_s: longest a write() waits for queue space before queuing past the bound [s].
+            flush_interval_s: longest a written message waits in an open chunk before the chunk is
+                closed and flushed to the OS [s]; bounds what a killed process loses. Smaller values
+                cost compression (zstd works per chunk).
         """
         if compression not in _COMPRESSIONS:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSIONS)}, got {compression!r}")
@@ -221,15 +233,19 @@ class McapRecorder:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if not max_block_s >= 0.0:
             raise ValueError(f"max_block_s must be >= 0, got {max_block_s!r}")
+        if not (isinstance(flush_interval_s, (int, float)) and 0.0 < flush_interval_s < float("inf")):
+            raise ValueError(f"flush_interval_s must be a positive number of seconds, got {flush_interval_s!r}")
         self.path = Path(path)
         self._max_queue_bytes = int(max_queue_bytes)
         self._max_block_s = float(max_block_s)
+        self._flush_interval_s = float(flush_interval_s)
 
         self._file = open(self.path, "xb")  # owned, and closed, by the writer thread
         self._writer = Writer(
             self._file, chunk_size=int(chunk_size_bytes), compression=_COMPRESSIONS[compression]
         )
         self._writer.start(profile=PROFILE, library=f"hetfluid_ros; mcap-python/{mcap.__version__}")
+        self._file.flush()  # an MCAP file from the first moment, even if the process dies now
 
         # SimpleQueue.put is reentrant (safe inside a signal handler) and needs no Python lock.
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -435,15 +451,34 @@ class McapRecorder:
         requests = self._queue
         schema_ids: dict[str, int] = {}
         channel_ids: dict[str, int] = {}
-        while (request := requests.get()) is not _CLOSE:
-            if self._error is None:
+        flush_by: float | None = None  # monotonic deadline for the oldest message not yet flushed
+        while True:
+            timeout = None if flush_by is None else max(0.0, flush_by - time.monotonic())
+            try:
+                request = requests.get(timeout=timeout)
+            except queue.Empty:
+                request = None
+            if request is _CLOSE:
+                break
+            if request is not None and self._error is None:
                 try:
                     self._handle(request, schema_ids, channel_ids)
+                    if isinstance(request, _MetadataRequest):
+                        self._file.flush()  # the run's description is durable before any frame is
+                    elif isinstance(request, _MessageRequest) and flush_by is None:
+                        flush_by = time.monotonic() + self._flush_interval_s
                 except Exception as error:  # reported by the next write() and by close()
                     self._error = error
             if isinstance(request, _MessageRequest):
                 self._retired_bytes += len(request.data)
                 self._retired_messages += 1
+            if flush_by is not None and time.monotonic() >= flush_by:
+                flush_by = None
+                if self._error is None:
+                    try:
+                        self._writer.flush()  # closes the open chunk, writes it and flushes the file
+                    except Exception as error:  # reported by the next write() and by close()
+                        self._error = error
         try:
             if self._error is None:
                 self._writer.finish()

@@ -68,11 +68,16 @@ def type_name_of(msg_class: type) -> str:
 def message_class(type_name: str) -> type:
     """Import the generated Python class for ``'pkg/msg/Type'`` (rosidl_runtime_py is not needed)."""
     package, interface_folder, name = split_type_name(type_name)
+    if interface_folder != "msg":  # names come from files: import only interface packages' msg modules
+        raise LookupError(f"no Python message class for {type_name!r}: not a message type")
     try:
         module = importlib.import_module(f"{package}.{interface_folder}")
-        return getattr(module, name)
+        msg_class = getattr(module, name)
     except (ImportError, AttributeError) as error:
         raise LookupError(f"no Python message class for {type_name!r}: {error}") from error
+    if not hasattr(msg_class, "_TYPE_SUPPORT"):  # rosidl-generated classes carry their type support
+        raise LookupError(f"no Python message class for {type_name!r}: {package}.msg.{name} is not one")
+    return msg_class
 
 
 def _interface_prefixes(package: str) -> list[Path]:

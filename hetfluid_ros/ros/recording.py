@@ -4,8 +4,10 @@ Topics: every output (``OUTPUT_TOPICS``) and every applied request on its input 
 (``REQUEST_TOPICS``; a ``~/reset`` call is recorded as std_msgs/Empty on the service name).
 Log time = timeline stamp (see :mod:`hetfluid_ros.ros.runner`): a request's frame is
 ``log_time // frame_dt_ns``. Metadata record ``hetfluid``: scene (name or path, and the YAML text
-of a scene file), device, every node parameter (JSON), frame_dt_ns, topic names; record
-``hetfluid.summary`` (written at close): frames, simulated time, requests applied.
+of a scene file), device, every node parameter (JSON), frame_dt_ns, topic names, written and flushed
+when the recording starts; record ``hetfluid.summary`` (written at close): frames, simulated time,
+requests applied. Chunks reach the OS at least every ``flush_interval_s``, so a killed node leaves a
+file that ``hetfluid-replay --recover`` completes, short of at most that much.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ SPAWN, FLUID_ADD, RESET = "spawn", "fluid_add", "reset"
 METADATA_NAME = "hetfluid"
 SUMMARY_NAME = "hetfluid.summary"
 FORMAT_VERSION = "1"
+DEFAULT_FLUSH_INTERVAL_S = 1.0  # most recorded time a killed process may lose (McapRecorder.flush_interval_s)
 
 RELIABLE_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -68,9 +71,10 @@ class SessionRecorder:
     """An McapRecorder with the hetfluid topics registered and the run's metadata written."""
 
     def __init__(self, path: str, topics: dict[str, str], metadata: dict, qos: dict | None = None,
-                 outputs=tuple(OUTPUT_TOPICS), requests=tuple(REQUEST_TOPICS)):
+                 outputs=tuple(OUTPUT_TOPICS), requests=tuple(REQUEST_TOPICS),
+                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S):
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self.recorder = McapRecorder(path)
+        self.recorder = McapRecorder(path, flush_interval_s=flush_interval_s)
         self.path = path
         self.topics = dict(topics)
         self.requests_recorded = 0
