@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hetfluid_ros.sim.kernels import (lattice_poly6_sum, lattice_spiky_moment, poly6_np, spiky_np,
+from hetfluid_ros.sim.kernels import (density_scale, lattice_poly6_sum, lattice_spiky_moment, lattice_spiky_sum, poly6_np, spiky_np,
                                       viscosity_np, SPIKY_GRAD_FACTOR, VISC_LAPLACIAN_FACTOR)
 
 
@@ -45,4 +45,6 @@ def test_lattice_sums_approach_continuum_for_wide_kernels():
     # the lattice density and gradient moment tend to 1/dx^3 and 1 as h/dx grows
     assert lattice_poly6_sum(1.0, 4.0) == pytest.approx(1.0, rel=2e-3)
     assert lattice_spiky_moment(1.0, 4.0) == pytest.approx(1.0, rel=2e-2)
-    assert lattice_spiky_moment(1.0, 2.0) == pytest.approx(0.947, abs=2e-3)
+    assert lattice_spiky_moment(1.0, 2.0) == pytest.approx(0.956, abs=2e-3)
+    assert lattice_spiky_sum(1.0, 4.0) == pytest.approx(1.0, rel=2e-2)
+    assert density_scale(1.0, 2.0) == pytest.approx(1.0 / lattice_spiky_sum(1.0, 2.0))

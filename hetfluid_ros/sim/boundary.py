@@ -5,7 +5,7 @@ from __future__ import annotations
 import warp as wp
 
 from .hashing import SpatialHash
-from .kernels import poly6, spiky_grad, viscosity_laplacian
+from .kernels import spiky, spiky_grad, viscosity_laplacian
 
 # Pressure mirroring alone cannot hold an isolated (under-dense, so zero-pressure) particle: it
 # would sink through the wall layers. A short-range spring-dashpot keeps it out. It acts only
@@ -53,22 +53,24 @@ def boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float, v_rel
 
 @wp.kernel
 def compute_akinci_psi(grid: wp.uint64, xb: wp.array(dtype=wp.vec3), rho0: float, h: float,
-                       psi: wp.array(dtype=float)):
+                       density_scale: float, psi: wp.array(dtype=float)):
     b = wp.tid()
     x = xb[b]
     delta = float(0.0)
     q = wp.hash_grid_query(grid, x, h)
     k = int(0)
     while wp.hash_grid_query_next(q, k):
-        delta += poly6(wp.length_sq(x - xb[k]), h)
-    psi[b] = rho0 / delta  # delta > 0: the sample itself is always a neighbour
+        delta += spiky(wp.length_sq(x - xb[k]), h)
+    psi[b] = rho0 / (density_scale * delta)  # delta > 0: the sample itself is always a neighbour
 
 
-def akinci_psi(table: SpatialHash, positions: wp.array, rest_density: float, h: float) -> wp.array:
-    """psi_b = rho0 / sum_k W(x_b - x_k) over boundary neighbours (Akinci 2012, eq. 4-5)."""
+def akinci_psi(table: SpatialHash, positions: wp.array, rest_density: float, h: float,
+               density_scale: float) -> wp.array:
+    """psi_b = rho0 / sum_k W(x_b - x_k) over boundary neighbours (Akinci 2012, eq. 4-5), W the
+    scaled density kernel."""
     psi = wp.zeros(positions.shape[0], dtype=float, device=positions.device)
     if positions.shape[0]:
-        wp.launch(compute_akinci_psi, positions.shape[0], [table.id, positions, rest_density, h, psi],
+        wp.launch(compute_akinci_psi, positions.shape[0], [table.id, positions, rest_density, h, density_scale, psi],
                   device=positions.device)
     return psi
 

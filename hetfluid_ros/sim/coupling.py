@@ -21,13 +21,13 @@ import warp as wp
 from .boundary import boundary_pair_force
 from .contact import dem_pair_force, to_d
 from .fluid import equation_of_state
-from .kernels import poly6
+from .kernels import spiky
 
 
 @wp.kernel
 def add_sample_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), sample_grid: wp.uint64,
                        sample_x: wp.array(dtype=wp.vec3), sample_psi: wp.array(dtype=float), h: float,
-                       rho0: float, eos: int, stiffness: float, gamma: float,
+                       density_scale: float, rho0: float, eos: int, stiffness: float, gamma: float,
                        rho: wp.array(dtype=float), p: wp.array(dtype=float)):
     """Add moving samples to each fluid density [kg/m^3] and redo the pressure [Pa]."""
     tid = wp.tid()
@@ -37,9 +37,9 @@ def add_sample_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), sample
     q = wp.hash_grid_query(sample_grid, xi, h)
     b = int(0)
     while wp.hash_grid_query_next(q, b):
-        extra += sample_psi[b] * poly6(wp.length_sq(xi - sample_x[b]), h)
+        extra += sample_psi[b] * spiky(wp.length_sq(xi - sample_x[b]), h)
     if extra > 0.0:
-        r = rho[i] + extra
+        r = rho[i] + density_scale * extra
         rho[i] = r
         p[i] = equation_of_state(r, rho0, eos, stiffness, gamma)
 
@@ -113,5 +113,5 @@ def add_dem_fluid_accel(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp
             ms = body_sphere_mass[b]
             m_eff = ms * fluid_mass / (ms + fluid_mass)
             f += dem_pair_force(d, dist, fluid_radius, rs, vi, zero, sv[s], sphere_w[s], m_eff,
-                                m_eff * fluid_omega2, body_restitution[b], 0.0, max_sep, inv_dt)
+                                m_eff * fluid_omega2, body_restitution[b], 0.0, m_eff, max_sep, inv_dt)
     a[i] = a[i] + f / fluid_mass

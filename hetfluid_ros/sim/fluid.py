@@ -1,7 +1,8 @@
 """Weakly compressible SPH after Müller et al. 2003, with Akinci 2012 static boundaries.
 
-Stages per substep: hash the fluid, density + EOS, forces (pressure: spiky gradient, viscosity:
-kernel Laplacian, optional colour-field surface tension, gravity), integrate. All kernels gather
+Stages per substep: hash the fluid, density + EOS, forces (pressure: the gradient of the same
+spiky kernel that gives the density, so the pressure force conserves energy; viscosity: kernel
+Laplacian, optional colour-field surface tension, gravity), integrate. All kernels gather
 over neighbours (no float atomics), so a run repeats bit-for-bit on one device.
 """
 
@@ -11,7 +12,7 @@ import warp as wp
 
 from .boundary import WALL_CONTACT_RANGE, BoundarySet, boundary_pair_force, wall_contact_gains
 from .hashing import SpatialHash
-from .kernels import POLY6_FACTOR, poly6, poly6_grad, poly6_laplacian, spiky_grad, viscosity_laplacian
+from .kernels import SPIKY_FACTOR, poly6_grad, poly6_laplacian, spiky, spiky_grad, viscosity_laplacian
 from .model import EOS_TAIT, Model
 from .state import State
 
@@ -33,8 +34,8 @@ def equation_of_state(rho: float, rho0: float, eos: int, stiffness: float, gamma
 @wp.kernel
 def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3),
                     static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                    has_static: int, mass: float, h: float, rho0: float, eos: int, stiffness: float,
-                    gamma: float, rho_out: wp.array(dtype=float), p_out: wp.array(dtype=float)):
+                    has_static: int, mass: float, h: float, density_scale: float, rho0: float, eos: int,
+                    stiffness: float, gamma: float, rho_out: wp.array(dtype=float), p_out: wp.array(dtype=float)):
     tid = wp.tid()
     i = wp.hash_grid_point_id(fluid_grid, tid)
     xi = x[i]
@@ -42,12 +43,13 @@ def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3),
     q = wp.hash_grid_query(fluid_grid, xi, h)
     j = int(0)
     while wp.hash_grid_query_next(q, j):
-        rho += mass * poly6(wp.length_sq(xi - x[j]), h)
+        rho += mass * spiky(wp.length_sq(xi - x[j]), h)
     if has_static:
         qb = wp.hash_grid_query(static_grid, xi, h)
         b = int(0)
         while wp.hash_grid_query_next(qb, b):
-            rho += psi[b] * poly6(wp.length_sq(xi - xb[b]), h)
+            rho += psi[b] * spiky(wp.length_sq(xi - xb[b]), h)
+    rho *= density_scale
     rho_out[i] = rho
     p_out[i] = equation_of_state(rho, rho0, eos, stiffness, gamma)
 
@@ -142,7 +144,7 @@ class FluidSolver:
         self.contact_range = WALL_CONTACT_RANGE * cfg.spacing
         self.contact_k, self.contact_c = wall_contact_gains(model.sound_speed, model.h)
         # the density of a particle alone (its own kernel only), with a margin for float rounding
-        self.isolated_density = 1.001 * model.particle_mass * POLY6_FACTOR / model.h**3
+        self.isolated_density = 1.001 * model.density_scale * model.particle_mass * SPIKY_FACTOR / model.h**3
         self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
         with wp.ScopedDevice(model.device):
             self.max_speed = wp.zeros(1, dtype=float)
@@ -170,7 +172,7 @@ class FluidSolver:
         static_id = bnd.table.id if bnd.count else self.fluid_hash.id
         has_static = 1 if bnd.count else 0
         wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions,
-                                       bnd.psi, has_static, m.particle_mass, m.h, m.rest_density,
+                                       bnd.psi, has_static, m.particle_mass, m.h, m.density_scale, m.rest_density,
                                        m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p],
                   device=m.device)
         if hooks is not None:

@@ -17,7 +17,7 @@ from . import sampling
 from .boundary import akinci_psi
 from .config import SolverConfig
 from .hashing import SpatialHash
-from .kernels import lattice_poly6_sum, lattice_spiky_moment
+from .kernels import density_scale, lattice_spiky_moment
 from .state import State
 
 EOS_TAIT = 0
@@ -134,8 +134,10 @@ class Model:
         self.device = wp.get_device(device)
         self.h = cfg.kernel_radius
         self.rest_density = cfg.rest_density
-        # mass such that a full lattice has exactly rho0 (Müller's poly6 lattice sum is not 1/dx^3)
-        self.particle_mass = cfg.rest_density / lattice_poly6_sum(cfg.spacing, self.h)
+        # physical mass: the fluid weighs rho0 times the volume it fills; density_scale makes a full
+        # lattice of such particles read exactly rho0 through the spiky density kernel
+        self.particle_mass = cfg.rest_density * cfg.spacing**3
+        self.density_scale = density_scale(cfg.spacing, self.h)
         # renormalise the spiky gradient so a linear pressure field has the exact gradient on the lattice
         self.gradient_correction = 1.0 / lattice_spiky_moment(cfg.spacing, self.h)
         self.gravity = wp.vec3(*cfg.gravity)
@@ -168,7 +170,7 @@ class Model:
             self.static_hash = SpatialHash(self.h, self.device)
             self.static_hash.build(self.boundary_positions)
             lattice = np.concatenate(builder._static_lattice) if len(pts) else np.zeros(0, bool)
-            psi = akinci_psi(self.static_hash, self.boundary_positions, self.rest_density, self.h)
+            psi = akinci_psi(self.static_hash, self.boundary_positions, self.rest_density, self.h, self.density_scale)
             psi = np.where(lattice, self.particle_mass, psi.numpy())
             self.boundary_psi = wp.array(psi.astype(np.float32), dtype=float)
 

@@ -97,10 +97,12 @@ class World:
         t0 = time.perf_counter()
         retries = 0
         rigid = self.rigid
+        # body edits first: carving fluid out of a new body replaces the state (and reallocates
+        # the snapshot), so the snapshot a retry restores must be taken after it
+        self._sync_boundary()
         while True:
             self._snapshot.copy_from(self.state)
             body_snapshot = rigid.snapshot()
-            self._sync_boundary()
             self.solver.reset_monitors()
             substeps, dt, bad_bodies, info = self._advance(frame_dt)
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0

@@ -115,21 +115,21 @@ SAMPLE_SHELL_DEPTH = 2.0  # boundary sample shell thickness [fluid spacings] (= 
 def sample_psi(samples: np.ndarray, spacing: float, h: float, akinci: bool = False) -> np.ndarray:
     """Boundary volume per sample per unit rest density [m^3] (psi = rho0 * this).
 
-    Default: the lattice cell's share 1/sum_lattice W (psi = the fluid particle mass, the
-    convention of the static lattice walls: the shell looks to the fluid like frozen fluid).
-    ``akinci=True``: Akinci's 1/sum_k W_bk over the body's own samples (for a single surface
+    Default: the lattice cell's volume dx^3 (psi = the fluid particle mass, the convention of
+    the static lattice walls: the shell looks to the fluid like frozen fluid).
+    ``akinci=True``: Akinci's 1/sum_k W_bk over the body's own samples (W the scaled density kernel) (for a single surface
     layer; on the thick shell it over-weights the outer layer). Measured on the floating box at
     dx = 0.02 m (draft vs s*H, SPH half-density surface): lattice shell -0.3 %; a one-layer shell
     with Akinci psi floats ~0.25 dx higher.
     """
-    from ..kernels import lattice_poly6_sum, poly6_np
+    from ..kernels import density_scale, spiky_np
 
     if not akinci:
-        return np.full(len(samples), 1.0 / lattice_poly6_sum(spacing, h))
+        return np.full(len(samples), spacing**3)
     out = np.empty(len(samples))
     for i0 in range(0, len(samples), 512):
         d = np.linalg.norm(samples[i0:i0 + 512, None, :] - samples[None, :, :], axis=2)
-        out[i0:i0 + 512] = 1.0 / poly6_np(d, h).sum(axis=1)
+        out[i0:i0 + 512] = 1.0 / (density_scale(spacing, h) * spiky_np(d, h).sum(axis=1))
     return out
 
 

@@ -381,7 +381,7 @@ class RigidSolver:
         if self.sample_total:
             m = self.model
             wp.launch(add_sample_density, state.count,
-                      [fluid.fluid_hash.id, state.x, self.sample_hash.id, self.px, self.p_psi, m.h, m.rest_density,
+                      [fluid.fluid_hash.id, state.x, self.sample_hash.id, self.px, self.p_psi, m.h, m.density_scale, m.rest_density,
                        m.eos, fluid.stiffness, self.config.tait_gamma, state.rho, state.p], device=self.device)
 
     def fluid_accel(self, fluid, state) -> None:
