@@ -1,0 +1,68 @@
+"""Numerical stability of the fluid step: rest is rest, retries restore the state they cut."""
+
+import numpy as np
+import pytest
+
+from hetfluid_ros.bench.validate import count_escaped
+from hetfluid_ros.sim.config import SolverConfig
+from hetfluid_ros.sim.model import ModelBuilder
+from hetfluid_ros.sim.rigid.spec import BodySpec
+from hetfluid_ros.sim.scenes import load_scene
+from hetfluid_ros.sim.world import World
+
+
+def mechanical_energy(world: World) -> float:
+    """Kinetic plus potential energy of the fluid [J] (z up, |g| from the config)."""
+    m = world.model
+    x, v = world.positions().astype(np.float64), world.velocities().astype(np.float64)
+    g = float(np.linalg.norm(m.config.gravity))
+    return m.particle_mass * (0.5 * (v * v).sum() + g * x[:, 2].sum())
+
+
+@pytest.mark.parametrize("viscosity", [0.0, 0.1])
+def test_resting_tank_never_gains_energy_nor_spills(viscosity):
+    """The column starts on the lattice at rest: with no driving, KE + PE may only fall
+    (it was +1.5 J within 0.7 s at viscosity 0.1 with Müller's poly6/spiky pair)."""
+    scene = load_scene("hydrostatic", {"viscosity": viscosity, "spacing": 0.0125})
+    world = World(scene.finalize("cpu"))
+    e0 = mechanical_energy(world)
+    energies = []
+    while world.time < 2.0:
+        world.step_frame()
+        energies.append(mechanical_energy(world))
+    energies = np.array(energies)
+    assert energies.max() <= e0 + 1e-4 * abs(e0)
+    # settled: the kinetic energy left is a small fraction of the potential energy released
+    x_v = world.velocities().astype(np.float64)
+    kinetic = 0.5 * world.model.particle_mass * (x_v * x_v).sum()
+    assert kinetic < 0.05 * (e0 - energies.min())
+    assert count_escaped(world, scene.static[0]) == 0
+
+
+def test_retry_in_a_carving_frame_keeps_the_fluid(monkeypatch):
+    """A dt cut in the frame that carves fluid out of a new body restores the carved state."""
+    b = ModelBuilder(SolverConfig(spacing=0.02, viscosity=0.5))
+    b.add_tank((0, 0, 0), (0.3, 0.3, 0.4))
+    b.add_fluid_box((0, 0, 0), (0.3, 0.3, 0.1))
+    world = World(b.finalize("cpu"))
+    world.step_frame()
+    n_before = world.state.count
+    world.add_body(BodySpec("box", "box", (0.1, 0.1, 0.06), position=(0.15, 0.15, 0.05), density=500))
+    real = world.solver.integrate
+    poisoned = []
+
+    def integrate_once_bad(state, dt):  # the first substep of the frame reports a runaway
+        real(state, dt)
+        if not poisoned:
+            poisoned.append(True)
+            world.solver.bad_count.fill_(1)
+
+    monkeypatch.setattr(world.solver, "integrate", integrate_once_bad)
+    stats = world.step_frame()
+    assert stats.retries == 1
+    x = world.positions()
+    assert world.state.count < n_before  # fluid inside the box was carved
+    assert np.isfinite(x).all()
+    # nothing collapsed to the origin: every particle is still inside the tank's fluid region
+    assert (np.linalg.norm(x, axis=1) > 0.005).all()
+    assert x[:, 2].min() > 0.0 and x[:, :2].min() > 0.0 and x[:, :2].max() < 0.3
