@@ -2,6 +2,7 @@
 
   hetfluid-bench validate [--case NAME] [--device D] [--quick] [--json F]
   hetfluid-bench perf [--particles N] [--frames F] [--device D] [--compare-example] [--json F]
+  hetfluid-bench stress [--case NAME] [--quick] [--device D] [--json F] [--markdown F] [--list]
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from ..sim.device import resolve_device
 from .report import write_result
@@ -43,7 +45,38 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--device", default="auto")
     f.add_argument("--compare-example", action="store_true", help="also run Warp's example_sph")
     f.add_argument("--json")
+    s = sub.add_parser("stress", help="stress cases, each held to a physics bound (docs/stress.md)")
+    s.add_argument("--case", action="append", help="case name (repeatable; default: all; see --list)")
+    s.add_argument("--quick", action="store_true", help="coarse and short, as the test suite runs it")
+    s.add_argument("--device", default="auto")
+    s.add_argument("--json", help="write the results to this file")
+    s.add_argument("--markdown", help="write the table to this Markdown file")
+    s.add_argument("--list", action="store_true", help="list the cases with their bounds and exit")
     return p
+
+
+def _stress(args, device: str) -> int:
+    from . import stress
+
+    if args.list:
+        for case in stress.CASES.values():
+            print(f"{case.name:28s} {case.description}\n{'':28s} bound: {case.bound.describe()}")
+        return 0
+    names = args.case or list(stress.CASES)
+    unknown = [n for n in names if n not in stress.CASES]
+    if unknown:
+        print(f"hetfluid-bench: error: unknown case {unknown[0]!r} (see --list)", file=sys.stderr)
+        return 2
+    print(f"stress on {stress.describe_device(device)}, {'quick' if args.quick else 'default'} resolution")
+    result = stress.run(names, device, args.quick)
+    write_result(result, args.json, echo=False)
+    if args.markdown:
+        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.markdown).write_text(stress.markdown(result))
+    summary = result["summary"]
+    print(f"{summary['passed']}/{summary['cases']} cases within their bounds"
+          + (f"; failed: {', '.join(summary['failed'])}" if summary["failed"] else ""))
+    return 0
 
 
 def main(argv=None) -> int:
@@ -53,6 +86,8 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"hetfluid-bench: error: {exc}", file=sys.stderr)
         return 2
+    if args.suite == "stress":
+        return _stress(args, device)
     if args.suite == "validate":
         cases = _cases()
         names = args.case or list(cases)
