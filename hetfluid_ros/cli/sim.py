@@ -1,28 +1,70 @@
-"""hetfluid-sim: run a scene offline, show progress, optionally write a JSON summary."""
+"""hetfluid-sim: run a scene offline, show progress, optionally write a JSON summary.
+
+Bad input (a flag, the scene, a budget, an existing --mcap file) ends with one line
+``hetfluid-sim: error: ...`` on stderr and exit code 2; a diverged run exits 3. Warnings (fluid that
+no container holds) go to stderr as ``hetfluid-sim: warning: ...`` and the run goes on.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
+from pathlib import Path
 
+from ..sim.budget import Budget
 from ..sim.device import resolve_device
 from ..sim.scenes import SceneError, load_scene
 from ..sim.world import SimulationDiverged, World
 
+PROG = "hetfluid-sim"
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line (no usage block), exit code 2 like every other input error."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _number(kind, low, label, inclusive):
+    """An argparse type: a finite ``kind`` above ``low`` (or at it, if ``inclusive``)."""
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, "
+                                             f"got {text!r}") from None
+        if not math.isfinite(value) or value < low or (value == low and not inclusive):
+            raise argparse.ArgumentTypeError(f"must be {label}, got {text!r}")
+        return value
+    return parse
+
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hetfluid-sim", description=__doc__)
+    p = OneLineParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", required=True, help="built-in scene name or YAML file")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda:N (auto: first GPU, else cpu)")
     run = p.add_mutually_exclusive_group()
-    run.add_argument("--duration", type=float, help="simulated seconds (default: the scene's duration)")
-    run.add_argument("--steps", type=int, help="number of output frames to run")
+    run.add_argument("--duration", type=_number(float, 0.0, "a finite number > 0", False),
+                     help="simulated seconds, finite and > 0 (default: the scene's duration)")
+    run.add_argument("--steps", type=_number(int, 1, "an integer >= 1", True), help="number of output frames (>= 1)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a solver parameter, e.g. --set spacing=0.01 (repeatable)")
     p.add_argument("--json", help="write a run summary to this file")
-    p.add_argument("--mcap", help="record clouds, body poses and markers to this MCAP file (the node's layout)")
+    p.add_argument("--mcap", help="record clouds, body poses and markers to this MCAP file (the node's layout); "
+                   "an existing file is refused unless --force")
+    p.add_argument("--force", action="store_true", help="let --mcap replace an existing file")
+    d = Budget()
+    p.add_argument("--max-particles", type=_number(int, 1, "an integer >= 1", True), default=d.max_particles,
+                   help=f"most fluid particles plus boundary samples (default {d.max_particles:,})")
+    p.add_argument("--max-bodies", type=_number(int, 1, "an integer >= 1", True), default=d.max_bodies,
+                   help=f"most rigid bodies (default {d.max_bodies:,})")
+    p.add_argument("--memory-headroom-mib", type=_number(float, 0.0, "a finite number >= 0", True),
+                   default=d.memory_headroom_mib,
+                   help=f"memory that must stay free after allocating the scene [MiB] (default {d.memory_headroom_mib:g})")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
@@ -40,21 +82,35 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
+def _error(message) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 2
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.mcap and Path(args.mcap).exists() and not args.force:
+        return _error(f"--mcap {args.mcap}: the file exists; pass --force to replace it")
+    budget = Budget(args.max_particles, args.max_bodies, args.memory_headroom_mib)
     try:
+        scene = load_scene(args.scene, parse_overrides(args.set), budget)  # before Warp starts: a bad scene is quick
+        for warning in scene.warnings:
+            print(f"{PROG}: warning: {warning}", file=sys.stderr)
         device = resolve_device(args.device)
-        scene = load_scene(args.scene, parse_overrides(args.set))
         model = scene.finalize(device)
+        world = World(model, budget=budget)  # adds the scene's bodies: a bad mesh is a ValueError
     except (SceneError, ValueError) as exc:
-        print(f"hetfluid-sim: error: {exc}", file=sys.stderr)
-        return 2
-    world = World(model)
+        return _error(exc)
     recording = None
     if args.mcap:
         from ..ros.recording import OfflineRecording
 
-        recording = OfflineRecording(args.mcap, args.scene, scene, device, world, parse_overrides(args.set))
+        try:
+            if args.force:
+                Path(args.mcap).unlink(missing_ok=True)
+            recording = OfflineRecording(args.mcap, args.scene, scene, device, world, parse_overrides(args.set))
+        except OSError as exc:
+            return _error(f"--mcap {args.mcap}: {exc.strerror or exc}")
     frame_dt = model.config.frame_dt
     frames = args.steps if args.steps is not None else max(1, round((args.duration or scene.duration) / frame_dt))
     print(f"scene {scene.name}: {model.fluid_count} fluid + {model.boundary_count} boundary particles "
@@ -73,7 +129,7 @@ def main(argv=None) -> int:
                       f"substeps={stats.substeps}  vmax={stats.max_speed:.2f}m/s  wall={elapsed:.1f}s",
                       end="", flush=True)
     except SimulationDiverged as exc:
-        print(f"\nhetfluid-sim: error: {exc}", file=sys.stderr)
+        print(f"\n{PROG}: error: {exc}", file=sys.stderr)
         return 3
     finally:
         if recording is not None:
@@ -90,7 +146,10 @@ def main(argv=None) -> int:
     print(f"\ndone: {summary['steps']} substeps, {world.time:.3f} s simulated in {wall:.2f} s wall "
           f"({summary['steps_per_second']:.1f} steps/s, {summary['particle_steps_per_second'] / 1e6:.3f} M particle-steps/s)")
     if args.json:
-        _write_json(args.json, summary)
+        try:
+            _write_json(args.json, summary)
+        except OSError as exc:
+            return _error(f"--json {args.json}: {exc.strerror or exc}")
         print(f"summary written to {args.json}")
     return 0
 
@@ -115,8 +174,6 @@ class BodyLoad:
 
 
 def _write_json(path: str, data: dict) -> None:
-    from pathlib import Path
-
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(data, indent=2) + "\n")
 

@@ -8,6 +8,10 @@ applies queued requests at frame boundaries, steps, publishes and records. Servi
 change the simulation (~/reset, ~/step) wait for the simulation thread to apply them (bounded).
 Shutdown: SIGINT/SIGTERM set a flag; the main loop then stops the simulation thread, closes the
 MCAP recording (complete file) and exits 0.
+
+Failures never kill the simulation thread: a request that fails is a rejected request on ~/status
+(:meth:`SimRunner.apply` never raises); a frame that diverges, or fails unexpectedly, stops
+stepping with an ERROR status until ~/reset.
 """
 
 from __future__ import annotations
@@ -66,16 +70,19 @@ class HetfluidNode(Node):
         for d in P.NODE_PARAMS:
             self._declare(d)
         scene_arg = self.get_parameter("scene").value
-        self.scene = load_scene(scene_arg)  # SceneError -> main() reports it
+        budget = P.budget_from({d.name: self.get_parameter(d.name).value for d in P.NODE_PARAMS})
+        self.scene = load_scene(scene_arg, budget=budget)  # SceneError -> main() reports it
         for d in P.solver_defs(self.scene.config):
             self._declare(d)
         values = {name: self.get_parameter(name).value for name in self._defs}
         overrides = P.solver_overrides(values)
-        self.scene = load_scene(scene_arg, overrides)
+        self.scene = load_scene(scene_arg, overrides, budget)
+        for warning in self.scene.warnings:  # also on every ~/status (scene_status)
+            self.get_logger().warning(warning)
         self.device = resolve_device(values["device"])
         self.frame_id = values["frame_id"].lstrip("/")
         self.get_logger().info(f"building scene {self.scene.name!r} on {self.device} (first use compiles kernels)")
-        world = build_world(self.scene, self.device, values["max_spheres_per_body"])
+        world = build_world(self.scene, self.device, values["max_spheres_per_body"], budget)
         self.runner = SimRunner(world, self.frame_id)
         self.settings = self._output_settings(values)
         self.real_time_factor = float(values["real_time_factor"])
@@ -245,24 +252,25 @@ class HetfluidNode(Node):
                     self._wake.clear()
                     pace_wall, pace_sim = time.perf_counter(), runner.sim_time
                     continue
-                if self.error is not None:  # diverged: keep reporting, wait for ~/reset
+                if self.error is not None:  # diverged or failed: keep reporting, wait for ~/reset
                     if step_cmd:
-                        step_cmd.results[:] = [False, f"diverged, call ~/reset first: {self.error}"]
+                        step_cmd.results[:] = [False, f"stopped, call ~/reset first: {self.error}"]
                         step_cmd.done.set()
                     if time.perf_counter() - last_status >= self.status_period:
-                        self._publish_status(meter.take(), "diverged; waiting for ~/reset", level="error")
+                        self._publish_status(meter.take(), "stopped; waiting for ~/reset", level="error")
                         last_status = time.perf_counter()
                     self._wake.wait(0.05)
                     self._wake.clear()
                     continue
                 try:
                     stats = runner.step()
-                except SimulationDiverged as exc:
-                    self.error = str(exc)
-                    self.get_logger().error(f"simulation diverged: {exc}; waiting for ~/reset")
-                    self._publish_status(meter.take(), f"diverged: {exc}", level="error")
+                except Exception as exc:  # diverged, or a failure inside the step: stop stepping, keep serving
+                    self.error = f"diverged: {exc}" if isinstance(exc, SimulationDiverged) \
+                        else f"step failed: {type(exc).__name__}: {exc}"
+                    self.get_logger().error(f"simulation {self.error}; waiting for ~/reset")
+                    self._publish_status(meter.take(), self.error, level="error")
                     if step_cmd:
-                        step_cmd.results[:] = [False, f"diverged: {exc}"]
+                        step_cmd.results[:] = [False, self.error]
                         step_cmd.done.set()
                     continue
                 if stats.retries:
@@ -315,7 +323,7 @@ class HetfluidNode(Node):
             stamp = runner.next_request_stamp_ns()
             cmd.results = runner.apply(cmd.kind, cmd.msg)
             applied = True
-            if cmd.kind == RESET:
+            if cmd.kind == RESET and all(r.accepted for r in cmd.results):
                 self.error = None
             if self.recorder is not None:
                 self.recorder.request(cmd.kind, cmd.msg, stamp)
@@ -348,8 +356,11 @@ class HetfluidNode(Node):
         if self.error:
             extra["error"] = self.error
             message = f"{message}; error: {self.error}" if self.error not in message else message
-        st = sim_status(self.runner, rates, level, message, extra)
-        self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, [st]))
+        statuses = [sim_status(self.runner, rates, level, message, extra)]
+        if self.scene.warnings:  # repeated, so that a late subscriber sees them too
+            statuses.append(convert.diagnostic_status("hetfluid: scene", "warn", "; ".join(self.scene.warnings),
+                                                      {"warnings": len(self.scene.warnings)}))
+        self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, statuses))
 
     def _emit(self, key, msg, record: bool = True) -> None:
         self._pubs[key].publish(msg)

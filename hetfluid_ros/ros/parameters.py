@@ -4,7 +4,8 @@ Solver parameters come from :func:`hetfluid_ros.sim.config.parameter_table` as `
 declared with the *scene's* values as defaults, so ``ros2 param get`` shows what runs. Everything
 that shapes the physics (scene, device, solver, frame, broad phase, sphere budget, mcap path) is
 read-only after start: changing it would need a new model, and a recording must be re-runnable
-from its metadata. Output rates, decimation, pacing and /clock can change while running.
+from its metadata; so are the request budgets (``budget.*``), whose rejections a resimulation must
+repeat. Output rates, decimation, pacing and /clock can change while running.
 
 Rclpy enforces the declared ranges and read-only flags itself; :func:`validate` adds the checks a
 range cannot express (choices, device names) and is used by the node's on-set callback.
@@ -19,6 +20,7 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
+from ..sim.budget import Budget
 from ..sim.config import parameter_table
 
 SOLVER_PREFIX = "solver."
@@ -62,6 +64,13 @@ NODE_PARAMS = (
     ParamDef("max_spheres_per_body", 20000, "largest sphere count one body may be discretised into "
              "(a spawn needing more is rejected)", "", 1, 10_000_000, read_only=True),
     ParamDef("start_paused", False, "start paused (use ~/pause or ~/step)", read_only=True),
+    ParamDef("budget.max_particles", Budget.max_particles, "most particles (fluid plus static boundary samples) "
+             "the scene and ~/fluid/add may make; a request over it is rejected before allocating", "", 1,
+             2**62, read_only=True),
+    ParamDef("budget.max_bodies", Budget.max_bodies, "most rigid bodies (static and dynamic) the scene and "
+             "~/spawn may make", "", 1, 2**62, read_only=True),
+    ParamDef("budget.memory_headroom_mib", Budget.memory_headroom_mib, "memory that must stay free after a "
+             "request's estimated allocation (host RAM; device memory on CUDA)", "MiB", 0.0, 1e9, read_only=True),
 )
 
 
@@ -136,6 +145,14 @@ def validate(d: ParamDef, value: Any) -> str | None:
     if d.name == "scene" and not value:
         return "scene: must not be empty"
     return None
+
+
+def budget_from(values: dict[str, Any]) -> Budget:
+    """The request budget from ``budget.*`` parameter values (defaults for missing ones, e.g. an old recording)."""
+    d = Budget()
+    return Budget(max_particles=int(values.get("budget.max_particles", d.max_particles)),
+                  max_bodies=int(values.get("budget.max_bodies", d.max_bodies)),
+                  memory_headroom_mib=float(values.get("budget.memory_headroom_mib", d.memory_headroom_mib)))
 
 
 def solver_overrides(values: dict[str, Any]) -> dict[str, Any]:

@@ -124,6 +124,9 @@ class OfflineRecording:
         params.update({"scene": scene_arg, "device": str(device), "real_time_factor": 0.0, "mcap.path": str(path),
                        "max_spheres_per_body": getattr(world, "max_spheres_per_body", None),
                        "publish.cloud_rate": self.settings.cloud_rate, "publish.poses_rate": self.settings.poses_rate})
+        budget = world.budget  # hetfluid-sim's --max-particles etc., as the node's budget.* parameters
+        params.update({"budget.max_particles": budget.max_particles, "budget.max_bodies": budget.max_bodies,
+                       "budget.memory_headroom_mib": budget.memory_headroom_mib})
         topics = default_topics()
         self.recorder = SessionRecorder(path, topics, {
             "scene": scene_arg, "scene_source": scene.source, "scene_yaml": scene_yaml_text(scene_arg),

@@ -22,7 +22,8 @@ import numpy as np
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..io import convert
-from ..sim.scenes import Scene
+from ..sim.budget import Budget
+from ..sim.scenes import Scene, containment
 from ..sim.world import FrameStats, World
 from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_fluid_marker, parse_spawn_marker
 from .recording import FLUID_ADD, RESET, SPAWN
@@ -49,20 +50,28 @@ class RequestResult:
     reason: str  # what happened, or why it was refused
     frame: int  # frame_index at the boundary where it was applied (it affects frame + 1 onwards)
     sim_time: float  # timeline time of that boundary [s]
+    warning: str = ""  # an accepted request that may not do what was meant (level WARN)
 
     def status(self):
         name = f"hetfluid: request {self.kind} {self.action} {self.target}"
         msg = ("accepted: " if self.accepted else "rejected: ") + self.reason
-        return convert.diagnostic_status(name, "ok" if self.accepted else "error", msg, {
-            "request": self.kind, "action": self.action, "target": self.target,
-            "accepted": self.accepted, "reason": self.reason, "frame": self.frame,
-            "sim_time": self.sim_time})
+        level = "error" if not self.accepted else "warn" if self.warning else "ok"
+        values = {"request": self.kind, "action": self.action, "target": self.target,
+                  "accepted": self.accepted, "reason": self.reason, "frame": self.frame, "sim_time": self.sim_time}
+        if self.warning:
+            msg += f"; warning: {self.warning}"
+            values["warning"] = self.warning
+        return convert.diagnostic_status(name, level, msg, values)
 
 
-def build_world(scene: Scene, device: str, max_spheres_per_body: int | None = None) -> World:
-    """The World for a scene (the broad-phase mode is a solver setting of the scene's config)."""
+def build_world(scene: Scene, device: str, max_spheres_per_body: int | None = None,
+                budget: Budget | None = None) -> World:
+    """The World for a scene (the broad-phase mode is a solver setting of the scene's config).
+
+    ``budget``: the limits its requests are checked against; None = the scene's (``scene.budget``).
+    """
     model = scene.finalize(device)
-    kwargs = {}
+    kwargs = {"budget": budget or scene.budget}
     if max_spheres_per_body is not None and "max_spheres_per_body" in inspect.signature(World).parameters:
         kwargs["max_spheres_per_body"] = int(max_spheres_per_body)
     return World(model, **kwargs)
@@ -107,20 +116,37 @@ class SimRunner:
 
     # -- requests ---------------------------------------------------------------------------------
     def apply(self, kind: str, msg) -> list[RequestResult]:
-        """Apply one request message now (between frames); never raises for bad input."""
-        if kind == SPAWN:
-            return [self._apply_spawn(m) for m in msg.markers] if isinstance(msg, MarkerArray) else \
-                [self._result(SPAWN, "?", "?", False, f"expected a MarkerArray, got {type(msg).__name__}")]
-        if kind == FLUID_ADD:
-            return [self._apply_fluid(msg)]
-        if kind == RESET:
-            self.world.reset()  # World.reset() owns what a reset means for bodies
-            return [self._result(RESET, "RESET", "world", True,
-                                 f"scene restored ({self.world.state.count} fluid particles)")]
-        raise ValueError(f"unknown request kind {kind!r}")
+        """Apply one request message now (between frames); never raises.
 
-    def _result(self, kind, action, target, ok, reason) -> RequestResult:
-        return RequestResult(kind, action, target, ok, reason, self.frame_index, self.sim_time)
+        Bad input is rejected with its reason; so is an unexpected failure while applying (e.g. a
+        MemoryError past the budget's estimate), reported as "failed: <type>: <message>", so one
+        request can never stop the simulation.
+        """
+        if kind == SPAWN:
+            if not isinstance(msg, MarkerArray):
+                return [self._result(SPAWN, "?", "?", False, f"expected a MarkerArray, got {type(msg).__name__}")]
+            return [self._guarded(SPAWN, m, self._apply_spawn) for m in msg.markers]
+        if kind == FLUID_ADD:
+            return [self._guarded(FLUID_ADD, msg, self._apply_fluid)]
+        if kind == RESET:
+            return [self._guarded(RESET, msg, self._apply_reset)]
+        return [self._result(str(kind), "?", "?", False, f"unknown request kind {kind!r}")]
+
+    def _guarded(self, kind, msg, apply) -> RequestResult:
+        try:
+            return apply(msg)
+        except Exception as exc:  # the request fails, the simulation goes on
+            action = ACTION_NAMES.get(getattr(msg, "action", None), "RESET" if kind == RESET else "?")
+            target = "world" if kind == RESET else "fluid" if kind == FLUID_ADD else \
+                marker_name(msg) if isinstance(msg, Marker) else "?"
+            return self._result(kind, action, target, False, f"failed: {type(exc).__name__}: {exc}")
+
+    def _result(self, kind, action, target, ok, reason, warning="") -> RequestResult:
+        return RequestResult(kind, action, target, ok, reason, self.frame_index, self.sim_time, warning)
+
+    def _apply_reset(self, _msg) -> RequestResult:
+        self.world.reset()  # World.reset() owns what a reset means for bodies
+        return self._result(RESET, "RESET", "world", True, f"scene restored ({self.world.state.count} fluid particles)")
 
     def _apply_spawn(self, marker: Marker) -> RequestResult:
         action = ACTION_NAMES.get(marker.action, str(marker.action))
@@ -158,7 +184,18 @@ class SimRunner:
             return self._result(FLUID_ADD, action, "fluid", False, str(exc))
         if added == 0:
             return self._result(FLUID_ADD, action, "fluid", True, "box too small for the lattice: 0 particles added")
-        return self._result(FLUID_ADD, action, "fluid", True, f"added {added} particles")
+        return self._result(FLUID_ADD, action, "fluid", True, f"added {added} particles",
+                            self._unheld_warning(req.lo, req.hi, added))
+
+    def _unheld_warning(self, lo, hi, added: int) -> str:
+        """Why the new fluid will fall away (no tank or floor holds it), or ''."""
+        w = self.world
+        if not containment.falls(w.model.config.gravity):
+            return ""
+        static_bodies = [s for s in w.body_specs() if s.static] if self.bodies else []
+        unheld = containment.unheld_count(lo, hi, w.model.config.spacing,
+                                          containment.regions_of_model(w.model, static_bodies))
+        return containment.unheld_message("fluid box", unheld, added) if unheld else ""
 
     # -- stepping ---------------------------------------------------------------------------------
     def step(self) -> FrameStats:

@@ -2,6 +2,9 @@
 
 A scene names fluid blocks, static geometry and solver parameters. Every error names the bad
 field by its path (``static[1].tank.lo``), and unknown keys are errors, not silent fallbacks.
+A scene is counted against a :class:`~hetfluid_ros.sim.budget.Budget` while it is parsed (particles
+and bodies) and when it is finalized (memory), before any lattice is sampled; fluid that no
+container holds is reported in :attr:`Scene.warnings` (see :mod:`.containment`).
 """
 
 from __future__ import annotations
@@ -15,14 +18,17 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from ..budget import (FLUID_DEVICE_BYTES, FLUID_HOST_BYTES, STATIC_DEVICE_BYTES, STATIC_HOST_BYTES_PER_POINT, Budget,
+                      BudgetError, box_counts, fluid_box_count, mesh_counts, plane_counts, tank_counts)
 from ..config import ConfigError, SolverConfig
 from ..model import ModelBuilder
+from . import containment
 
 BUILTIN_SCENES = ("hydrostatic", "dam_break", "demo", "floating_box", "bounce", "teapot_rain", "momentum", "stack")
 
 
 class SceneError(ValueError):
-    """A scene file is missing, unparsable, or has a bad field (the message names it)."""
+    """A scene file is missing, unparsable, has a bad field, or is over budget (the message names it)."""
 
 
 @dataclass
@@ -38,6 +44,9 @@ class Scene:
     bodies: list = field(default_factory=list)  # rigid.BodySpec
     source: str = ""
     raw: dict = field(default_factory=dict)
+    budget: Budget = field(default_factory=Budget)
+    warnings: list = field(default_factory=list)  # str: fluid that no container holds
+    estimate_bytes: tuple = (0, 0)  # (host, device) bytes the model will need, from the lattice counts
 
     def builder(self) -> ModelBuilder:
         b = ModelBuilder(self.config)
@@ -60,11 +69,19 @@ class Scene:
         return b
 
     def finalize(self, device="cpu"):
+        """The Model on ``device``; SceneError first if the estimated memory is not free."""
+        try:
+            self.budget.check_memory(f"{self.source}: the scene", *self.estimate_bytes, device=str(device))
+        except BudgetError as exc:
+            raise SceneError(str(exc)) from None
         return self.builder().finalize(device)
 
 
-def load_scene(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scene:
-    """Load a built-in scene by name or a YAML file by path; ``overrides`` replace parameters."""
+def load_scene(name_or_path: str, overrides: Mapping[str, Any] | None = None, budget: Budget | None = None) -> Scene:
+    """Load a built-in scene by name or a YAML file by path; ``overrides`` replace parameters.
+
+    ``budget`` (default ``Budget()``) limits its particles and bodies (SceneError past it).
+    """
     if name_or_path in BUILTIN_SCENES:
         root = resources.files(__package__)
         text = root.joinpath(f"{name_or_path}.yaml").read_text()
@@ -74,17 +91,23 @@ def load_scene(name_or_path: str, overrides: Mapping[str, Any] | None = None) ->
         if not path.is_file():
             raise SceneError(f"scene {name_or_path!r}: not a built-in scene ({', '.join(BUILTIN_SCENES)}) "
                              "and no such file")
-        text, source, base = path.read_text(), str(path), path.parent
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SceneError(f"scene {name_or_path!r}: cannot read it: {exc}") from None
+        source, base = str(path), path.parent
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise SceneError(f"{source}: not valid YAML: {exc}") from None
-    return parse_scene(data, source, base, overrides)
+    return parse_scene(data, source, base, overrides, budget)
 
 
 def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
-                overrides: Mapping[str, Any] | None = None) -> Scene:
+                overrides: Mapping[str, Any] | None = None, budget: Budget | None = None) -> Scene:
+    """A validated Scene from parsed YAML; SceneError naming the bad field, or the item over budget."""
     base = base or Path.cwd()
+    budget = budget or Budget()
     if not isinstance(data, dict):
         raise SceneError(f"{source}: the top level must be a mapping")
     _only(data, {"name", "description", "duration", "parameters", "fluid", "static", "bodies"}, "", source)
@@ -98,7 +121,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
         name=str(data.get("name", Path(source).stem)),
         description=str(data.get("description", "")),
         duration=_positive(data.get("duration", 1.0), "duration", source),
-        config=config, source=source, raw=data,
+        config=config, source=source, raw=data, budget=budget,
     )
     for k, item in enumerate(_sequence(data.get("fluid", []), "fluid", source)):
         scene.fluid.append(_fluid_item(item, f"fluid[{k}]", source))
@@ -106,12 +129,62 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
         scene.static.append(_static_item(item, f"static[{k}]", source, base))
     names = set()
     for k, item in enumerate(_sequence(data.get("bodies", []), "bodies", source)):
-        for spec in _body_items(item, f"bodies[{k}]", source, base):
+        for spec in _body_items(item, f"bodies[{k}]", source, base, budget, len(scene.bodies)):
             if spec.name in names:
                 raise SceneError(f"{source}: bodies[{k}].name: duplicate body name {spec.name!r}")
             names.add(spec.name)
             scene.bodies.append(spec)
+    scene.estimate_bytes = _count_particles(scene)
+    scene.warnings = _unheld_fluid(scene)
     return scene
+
+
+def _count_particles(scene: Scene) -> tuple[int, int]:
+    """Check fluid and boundary counts item by item (SceneError names the item that goes over);
+    returns the (host, device) bytes the model will need."""
+    cfg, budget, source = scene.config, scene.budget, scene.source
+    dx, h = cfg.spacing, cfg.kernel_radius
+    present, host, device = 0, 0, 0
+    try:
+        for k, item in enumerate(scene.fluid):
+            n = fluid_box_count(item["lo"], item["hi"], dx)
+            budget.check_particles(f"{source}: fluid[{k}]", n, present)
+            present += n
+            host, device = host + FLUID_HOST_BYTES * n, device + FLUID_DEVICE_BYTES * n
+        for k, item in enumerate(scene.static):
+            kind = item["kind"]
+            if kind == "tank":
+                thickness = h if item["thickness"] is None else item["thickness"]
+                built, kept = tank_counts(item["lo"], item["hi"], dx, thickness, item["open_top"])
+            elif kind == "box":
+                built, kept = box_counts(item["lo"], item["hi"], dx)
+            elif kind == "plane":
+                built, kept = plane_counts(item["size"], dx, h)
+            else:
+                built, kept = mesh_counts(item["vertices"], item["faces"], dx)
+            # the sampler builds `built` lattice points (memory, checked at finalize) and keeps `kept`
+            budget.check_particles(f"{source}: static[{k}].{kind}", kept, present)
+            present += kept
+            host, device = host + STATIC_HOST_BYTES_PER_POINT * built, device + STATIC_DEVICE_BYTES * kept
+    except BudgetError as exc:
+        raise SceneError(str(exc)) from None
+    return host, device
+
+
+def _unheld_fluid(scene: Scene) -> list[str]:
+    """Warnings for fluid blocks that no tank or floor holds (see :mod:`.containment`)."""
+    if not scene.fluid or not containment.falls(scene.config.gravity):
+        return []
+    regions = [containment.region_of_static(item["kind"], item, item.get("vertices")) for item in scene.static]
+    regions += [containment.region_of_body(spec) for spec in scene.bodies]
+    regions = [r for r in regions if r is not None]
+    out = []
+    for k, item in enumerate(scene.fluid):
+        unheld = containment.unheld_count(item["lo"], item["hi"], scene.config.spacing, regions)
+        if unheld:
+            total = fluid_box_count(item["lo"], item["hi"], scene.config.spacing)
+            out.append(containment.unheld_message(f"{scene.source}: fluid[{k}]", unheld, total))
+    return out
 
 
 # -- field parsers ------------------------------------------------------------------------------
@@ -170,8 +243,9 @@ BODY_KEYS = {"name", "shape", "size", "mesh", "position", "orientation", "rotati
 BODY_SIZES = {"box": 3, "sphere": 1, "cylinder": 2, "mesh": 3}
 
 
-def _body_items(item, where, source, base) -> list:
-    """One ``bodies`` entry -> BodySpecs (several with ``grid: {count: [nx, ny, nz], spacing: [m, m, m]}``)."""
+def _body_items(item, where, source, base, budget: Budget, present: int) -> list:
+    """One ``bodies`` entry -> BodySpecs (several with ``grid: {count: [nx, ny, nz], spacing: [m, m, m]}``);
+    ``present`` bodies come before it (the grid is counted against ``budget.max_bodies`` first)."""
     from ..rigid.spec import BodySpec
 
     item = _mapping(item, where, source)
@@ -220,6 +294,7 @@ def _body_items(item, where, source, base) -> list:
         sphere_radius=None if radius is None else _positive(radius, f"{where}.sphere_radius", source))
     position = _vec(_required(item, "position", where, source), f"{where}.position", source)
     offsets, names = [np.zeros(3)], [name]
+    count = [1, 1, 1]
     if "grid" in item:
         grid = _mapping(item["grid"], f"{where}.grid", source)
         _only(grid, {"count", "spacing"}, f"{where}.grid", source)
@@ -227,6 +302,11 @@ def _body_items(item, where, source, base) -> list:
         if not (isinstance(count, list) and len(count) == 3 and all(isinstance(c, int) and not isinstance(c, bool)
                                                                      and 1 <= c <= 1000 for c in count)):
             raise SceneError(f"{source}: {where}.grid.count: expected [nx, ny, nz] of integers in 1..1000")
+    try:  # before the grid is built: 1000^3 bodies would be gigabytes of specs
+        budget.check_bodies(f"{source}: {where}", present + math.prod(count))
+    except BudgetError as exc:
+        raise SceneError(str(exc)) from None
+    if "grid" in item:
         step = _vec(_required(grid, "spacing", f"{where}.grid", source), f"{where}.grid.spacing", source)
         idx = np.stack(np.meshgrid(*[np.arange(c) for c in count], indexing="ij"), -1).reshape(-1, 3)
         offsets = list(idx * step)
@@ -279,6 +359,8 @@ def _load_mesh(spec, where, source, base):
     rpy = np.radians(_vec(spec.get("rotation_rpy_deg", [0, 0, 0]), f"{where}.rotation_rpy_deg", source))
     verts = np.asarray(mesh.vertices, float) * scale
     verts = verts @ _rpy_matrix(rpy).T + _vec(spec.get("position", [0, 0, 0]), f"{where}.position", source)
+    if not np.all(np.isfinite(verts)):
+        raise SceneError(f"{source}: {where}.file: {str(path)!r} has non-finite vertices (or the scale overflows)")
     return verts, np.asarray(mesh.faces, int)
 
 
@@ -291,7 +373,7 @@ def _rpy_matrix(rpy) -> np.ndarray:
 
 
 def _only(mapping, allowed, where, source):
-    extra = sorted(set(mapping) - set(allowed))
+    extra = sorted(set(mapping) - set(allowed), key=str)  # keys may be numbers or null in YAML
     if extra:
         prefix = f"{where}." if where else ""
         raise SceneError(f"{source}: {prefix}{extra[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
