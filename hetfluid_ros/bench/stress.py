@@ -44,16 +44,20 @@ class Bound:
         return "; ".join(parts)
 
     def check(self, outcome: str, figures: dict) -> tuple[bool, str]:
-        """(met, reason). A refused run ('clear error', where allowed) is not held to the figures it lacks."""
+        """(met, reason). A refused run ('clear error', where allowed) is not held to the figures it
+        lacks; a figure that is None does not apply to the case (``escaped`` without a tank)."""
         if outcome not in self.outcomes:
             why = figures.get("error") or ("non-finite values" if figures.get("nan_count") else outcome)
             return False, f"outcome {outcome} not allowed ({why})"
         failed, met = [], []
         for name, op, value in self.limits:
-            got = figures.get(name)
-            if got is None:
+            if name not in figures:
                 if outcome != "clear error":
                     failed.append(f"{name} not measured")
+                continue
+            got = figures[name]
+            if got is None:
+                met.append(f"{name} n/a")
                 continue
             if OPS[op](got, value):
                 met.append(f"{name} {_num(got)} {op} {value:g}")
@@ -162,7 +166,9 @@ CASES_LIST = [
     _case("degenerate_mesh", "extra", "mesh body with zero-area faces dropped on a floor: handled or refused",
           sc.case_degenerate_mesh, RUNS + ("clear error",), NO_NAN, no_penetration()),
 ] + [
-    _case(f"rest_{name}", "builtin", f"built-in scene '{name}' with every default, 10 s (quick: 1 s, coarser fluid)",
+    _case(f"rest_{name}", "builtin",
+          f"built-in scene '{name}' with every default, 10 s (quick: coarser fluid, 1 s; teapot_rain 0.3 s, "
+          "stack and momentum 0.5 s)",
           P(sc.case_builtin_rest, name=name), RUNS, NO_NAN, NO_ESCAPE, NO_GROWTH)
     for name in BUILTIN_SCENES
 ]

@@ -42,6 +42,8 @@ from .validate import DAM_A, surge_front
 
 FAR = 1e9  # [m] how far tank walls and plane patches count as solid behind their faces
 ENERGY_TOLERANCE = 0.01  # "must not grow": at most 1 % of the initial mechanical energy
+# [s] frame of the fast-flow and far cases: a frame that keeps failing redoes 511 frames' substeps in its 8 dt cuts
+SHORT_FRAME = 1.0 / 120.0
 
 
 @dataclass(frozen=True)
@@ -381,7 +383,8 @@ def case_thrown_block(s: Settings, speed: float) -> dict:
     b = builder(spacing=0.02 if s.quick else 0.01)
     b.add_fluid_box([0.0, 0.0, 1.0], [0.1, 0.1, 1.1], velocity=(speed, 0.0, 0.0))
     world = world_from(b, s)
-    return {**Probe(world, s).run(0.1 if s.quick else 0.2).figures(), "sound_speed": world.model.sound_speed}
+    probe = Probe(world, s).run(0.1 if s.quick else 0.2, SHORT_FRAME)
+    return {**probe.figures(), "sound_speed": world.model.sound_speed}
 
 
 # -- 4. walls hold --------------------------------------------------------------------------------
@@ -415,7 +418,7 @@ def case_heavy_body_on_fluid(s: Settings) -> dict:
     b.add_fluid_box([0.0, 0.0, 0.0], [0.2, 0.2, 0.1])
     b.add_tank([0.0, 0.0, 0.0], [0.2, 0.2, 0.3], open_top=False)
     b.add_body(box("heavy", (0.08, 0.08, 0.08), (0.1, 0.1, 0.1 + 0.04 + dx), density=10000.0))
-    return Probe(world_from(b, s), s).run(1.0 if s.quick else 2.0).figures()
+    return Probe(world_from(b, s), s).run(0.5 if s.quick else 2.0).figures()
 
 
 def case_dam_break_explicit(s: Settings) -> dict:
@@ -503,7 +506,7 @@ def dam_break_far(device: str, quick: bool, offset: float) -> dict:
         energy.append(mechanical_energy(w, offset))
 
     probe = Probe(world, Settings(device, quick, label=f"dam_break@{offset:g}"), z_ref=offset)
-    probe.run(0.3 if quick else 0.6, every=sample)
+    probe.run(0.3 if quick else 0.6, SHORT_FRAME, every=sample)
     return {**probe.figures(), "front": front, "energy": energy}
 
 
@@ -580,7 +583,7 @@ def case_body_into_fluid(s: Settings, speed: float) -> dict:
     b.add_fluid_box([0.0, 0.0, 0.0], [0.2, 0.2, 0.1])
     b.add_tank([0.0, 0.0, 0.0], [0.2, 0.2, 0.3], open_top=False)
     b.add_body(box("shot", (0.06, 0.06, 0.06), (0.1, 0.1, 0.22), (0.0, 0.0, -speed)))
-    return Probe(world_from(b, s), s).run(0.2 if s.quick else 0.5, 1e-3).figures()
+    return Probe(world_from(b, s), s).run(0.1 if s.quick else 0.5, 1e-3).figures()
 
 
 def case_ball_pile(s: Settings) -> dict:
@@ -670,10 +673,12 @@ def case_degenerate_mesh(s: Settings) -> dict:
 
 QUICK_SPACING = {"hydrostatic": 0.02, "dam_break": DAM_A / 8, "demo": 0.04, "floating_box": 0.04,
                  "teapot_rain": 0.04, "momentum": 0.04}  # others have no fluid: spacing only sets sphere sizes
+# [s] where 1 s is slow on 2 cores: 200 teapots (1 s takes 1.5 min), stiff DEM stacks and collisions
+QUICK_DURATION = {"teapot_rain": 0.3, "stack": 0.5, "momentum": 0.5}
 
 
 def case_builtin_rest(s: Settings, name: str) -> dict:
     """A built-in scene with every default, for 10 s (quick: 1 s, coarser fluid)."""
     overrides = {"spacing": QUICK_SPACING[name]} if s.quick and name in QUICK_SPACING else {}
     world = scene_world(name, s, **overrides)
-    return Probe(world, s).run(1.0 if s.quick else 10.0).figures()
+    return Probe(world, s).run(QUICK_DURATION.get(name, 1.0) if s.quick else 10.0).figures()
