@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -417,3 +418,38 @@ def test_recorder_left_open_is_finished_at_exit(tmp_path):
     path, returncode, _, stderr = _run_helper(tmp_path, "exit_without_close", 7)
     assert returncode == 0, stderr
     assert [t.message_count for t in mcap_read.list_topics(path)] == [7]
+
+
+# -- durability: what a killed process leaves -----------------------------------------------------
+
+def _wait_until(predicate, what):
+    deadline = time.monotonic() + SIGNAL_TIMEOUT_S
+    while not predicate():
+        assert time.monotonic() < deadline, f"{what} never reached the file"
+        time.sleep(0.01)  # polling another thread's file writes: there is nothing to wait on
+
+
+def test_open_chunk_reaches_the_os_within_the_flush_interval(tmp_path):
+    """Without close(), a written message is readable from the file within flush_interval_s."""
+    path = tmp_path / "open.mcap"
+    recorder = McapRecorder(path, flush_interval_s=0.2)
+    try:
+        recorder.add_topic("/clock", Clock, "default")
+        recorder.add_metadata("hetfluid", RUN_METADATA)
+        _wait_until(lambda: mcap_read.read_metadata(path) == {"hetfluid": RUN_METADATA}, "the metadata")
+        recorder.write("/clock", _clock(0), 5)
+        written = time.monotonic()
+        _wait_until(lambda: mcap_read.check(path).report.messages == 1, "the message")
+        assert time.monotonic() - written < 0.2 + 0.5  # the interval, plus scheduling slack
+        check = mcap_read.check(path)
+        assert not check.complete and check.report.last_log_time_ns == 5
+        assert [m.log_time_ns for m in mcap_read.iter_messages(path)] == [5]
+    finally:
+        recorder.close()
+    assert mcap_read.check(path).complete
+
+
+def test_flush_interval_must_be_positive(tmp_path):
+    for bad in (0, -1.0, float("inf"), float("nan"), "1"):
+        with pytest.raises(ValueError, match="flush_interval_s"):
+            McapRecorder(tmp_path / f"bad_{bad}.mcap", flush_interval_s=bad)

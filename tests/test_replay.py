@@ -222,3 +222,114 @@ def test_committed_bags_decode_and_the_input_bag_drives_the_demo(tmp_path):
     resimulate(BAGS / "demo_inputs.mcap", out, frames=8)
     markers = [m.message for m in mcap_read.iter_messages(out, ["/hetfluid/bodies/markers"])]
     assert [f"{k.ns}/{k.id}" for k in markers[-1].markers[1:]] == ["crate/1", "crate/2"]
+
+
+# -- unfinished and bad files, clobbering -------------------------------------------------------------
+
+def _run_cli(module, *argv):
+    return subprocess.run([sys.executable, "-m", f"hetfluid_ros.cli.{module}", *map(str, argv)], capture_output=True,
+                          text=True, timeout=120)
+
+
+def _truncated(live, tmp_path, fraction=0.6):
+    """The live recording rewritten in small chunks (as a long run would be), cut at ``fraction`` of its
+    data section: what a killed node leaves."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    whole = tmp_path / "small_chunks.mcap"
+    with open(live["mcap"], "rb") as src, open(whole, "wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst, chunk_size=4096)
+        writer.start(profile="ros2")
+        schema_ids, channel_ids = {}, {}
+        for record in reader.iter_metadata():
+            if record.name != "hetfluid.summary":  # written at close: a killed node never wrote it
+                writer.add_metadata(record.name, record.metadata)
+        for schema, channel, message in reader.iter_messages():
+            if schema.id not in schema_ids:
+                schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channel_ids:
+                channel_ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                                  schema_ids[schema.id], channel.metadata)
+            writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    with open(whole, "rb") as stream:
+        chunks = make_reader(stream).get_summary().chunk_indexes
+    assert len(chunks) > 5
+    data_end = chunks[-1].chunk_start_offset + chunks[-1].chunk_length
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[:int(data_end * fraction)])
+    return cut
+
+
+def test_an_unfinished_recording_resimulates_renders_and_recovers(live, tmp_path):
+    cut = _truncated(live, tmp_path)
+    report = mcap_read.check(cut).report
+    assert 0 < report.messages < sum(t.message_count for t in mcap_read.list_topics(live["mcap"]))
+    # as far as it got, bit for bit: the resimulation stops at its last recorded frame
+    r = _run_cli("replay", cut, "--resimulate", "--out", tmp_path / "resim.mcap", "--compare", "--quiet")
+    assert r.returncode == 0 and "identical" in r.stdout, r.stdout + r.stderr
+    warning = [line for line in r.stderr.splitlines() if line.startswith("hetfluid-replay:")]  # not Warp's banner
+    assert len(warning) == 1 and warning[0].startswith("hetfluid-replay: warning: unfinished recording")
+    assert f"recovered {report.messages} messages in {report.chunks} chunks" in warning[0]
+    assert f"up to log time {report.last_log_time_ns / 1e9:.3f} s" in warning[0]
+    r = _run_cli("render", cut, "--out", tmp_path / "cut.png", "--width", "120")
+    assert r.returncode == 0 and read_png(tmp_path / "cut.png").shape[1] == 120, r.stderr
+    assert r.stderr.count("hetfluid-render: warning: unfinished recording") == 1
+    r = _run_cli("replay", "--recover", cut, tmp_path / "whole.mcap")
+    assert r.returncode == 0 and f"recovered {report.messages} messages" in r.stdout, r.stderr
+    assert mcap_read.check(tmp_path / "whole.mcap").complete
+    assert resimulate(tmp_path / "whole.mcap", tmp_path / "again.mcap")["frames"] == report.last_log_time_ns // \
+        live["runner"].frame_dt_ns
+
+
+def _bad_inputs(live, tmp_path):
+    random_bytes = tmp_path / "random.mcap"
+    random_bytes.write_bytes(np.random.default_rng(1).integers(0, 256, 5000, dtype=np.uint8).tobytes())
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    header_only = tmp_path / "header_cut.mcap"
+    header_only.write_bytes(live["mcap"].read_bytes()[:20])
+    return {"missing": tmp_path / "missing.mcap", "folder": tmp_path, "empty": empty, "random": random_bytes,
+            "cut in its header": header_only}
+
+
+@pytest.mark.parametrize("tool", ["republish", "resimulate", "recover", "render"])
+def test_bad_inputs_end_in_one_line_and_exit_code_2(live, tmp_path, tool):
+    for what, path in _bad_inputs(live, tmp_path).items():
+        out = tmp_path / "out.png" if tool == "render" else tmp_path / "out.mcap"
+        argv = {"republish": ("replay", path, "--wait", "0"), "resimulate": ("replay", path, "--resimulate", "--out", out),
+                "recover": ("replay", "--recover", path, out), "render": ("render", path, "--out", out)}[tool]
+        r = _run_cli(*argv)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and ": error: " in lines[0], (what, r.stderr)
+        assert "Traceback" not in r.stderr and not out.exists(), what
+
+
+def test_outputs_are_never_clobbered(live, tmp_path):
+    existing = tmp_path / "existing.mcap"
+    existing.write_bytes(b"keep me")
+    png = tmp_path / "render.png"
+    folder = tmp_path / "folder.png"
+    folder.mkdir()
+    for argv, code in ((("replay", live["mcap"], "--resimulate", "--out", existing), 2),
+                       (("replay", live["mcap"], "--inputs-only", "--out", existing), 2),
+                       (("replay", "--recover", live["mcap"], existing), 2),
+                       (("replay", "--recover", live["mcap"]), 2),  # no output named
+                       (("render", live["mcap"], "--out", png), 0),
+                       (("render", live["mcap"], "--out", existing.with_suffix(".png")), 0),
+                       (("render", live["mcap"], "--out", folder, "--overwrite"), 2)):
+        r = _run_cli(*argv)
+        errors = [line for line in r.stderr.splitlines() if ": error: " in line]
+        assert r.returncode == code and len(errors) == (code == 2), (argv, r.stderr)
+    assert existing.read_bytes() == b"keep me"
+    before = png.read_bytes()
+    r = _run_cli("render", live["mcap"], "--out", png, "--view", "xy")
+    assert r.returncode == 2 and "--overwrite" in r.stderr and png.read_bytes() == before
+    r = _run_cli("render", live["mcap"], "--out", png, "--view", "xy", "--overwrite")
+    assert r.returncode == 0 and png.read_bytes() != before, r.stderr
+    same = tmp_path / "same.png"  # a recording named .png: --out naming the input is refused even with --overwrite
+    same.write_bytes(live["mcap"].read_bytes())
+    r = _run_cli("render", same, "--out", same, "--overwrite")
+    assert r.returncode == 2 and "input" in r.stderr and same.read_bytes() == live["mcap"].read_bytes()

@@ -12,10 +12,10 @@ import dataclasses
 import os
 from pathlib import Path
 
-from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from hetfluid_ros.io.mcap_scan import McapScanner, RecordingError, ScanReport
+from hetfluid_ros.io.mcap_scan import McapScanner, ScanReport, read_trusted_summary
 
 RECOVERY_METADATA_NAME = "recovery"
 
@@ -28,7 +28,8 @@ class RecoveryResult:
     """The scan of the input (what was readable, where and why it stopped)."""
     messages_written: int
     messages_without_channel: int
-    """Messages left out because their channel record was in a damaged chunk."""
+    """Messages left out because their channel record was in a damaged chunk (and no intact summary
+    repeats it)."""
 
 
 class _Copier:
@@ -75,15 +76,15 @@ def recover(in_path: str | os.PathLike, out_path: str | os.PathLike) -> Recovery
         raise FileExistsError(f"{out_path} exists; refusing to overwrite it")
     scanner = McapScanner(in_path)
     blocks = scanner.blocks()
-    first = next(blocks, None)  # raises RecordingError for a file that is not MCAP, before OUT exists
-    if first is None or not isinstance(first.records[0], Header):
-        raise RecordingError(f"{os.fspath(in_path)}: no header record: {scanner.report.stop_reason}")
-    header = first.records[0]
+    header = next(blocks).records[0]  # the scan starts with the header or raises RecordingError, before OUT exists
     stream = open(out_path, "xb")
     try:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile=header.profile, library=f"{header.library}; recovered by hetfluid_ros")
         copier = _Copier(writer)
+        summary = read_trusted_summary(in_path)  # a complete file's schemas and channels outlive a damaged chunk
+        for record in [*summary.schemas.values(), *summary.channels.values()] if summary else []:
+            copier.add(record)
         for block in blocks:
             for record in block.records:
                 copier.add(record)

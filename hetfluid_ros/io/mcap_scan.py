@@ -11,7 +11,7 @@ record that is whole and sound:
   a chunk whose framing is sound but whose content is not is skipped, and the scan goes on after it.
 - The scan stops at the first record that is cut off, has an unknown opcode or cannot be parsed
   (from there on the framing cannot be trusted). It never raises for the file's content, except
-  :class:`RecordingError` when the file is not an MCAP file at all.
+  :class:`RecordingError` when the file is not an MCAP file at all or its header record is not whole.
 
 The complete file's summary section is trusted only when the footer's CRC confirms it
 (:func:`read_trusted_summary`).
@@ -80,7 +80,7 @@ class ScanReport:
     stop_reason: str = ""
     """Why the scan ended before a footer ('' for a complete file)."""
     problems: list[str] = dataclasses.field(default_factory=list)
-    """One line per skipped chunk."""
+    """One line per skipped (damaged) chunk."""
 
     def _count(self, messages: list[Message]) -> None:
         for message in messages:
@@ -221,6 +221,8 @@ class McapScanner:
             yield from self._scan(stream, size)
 
     def _stop(self, pos: int, reason: str) -> None:
+        if pos == len(MAGIC):  # not even the header record: nothing says what the file is
+            raise RecordingError(f"{self.path}: an MCAP file without a readable header record ({reason})")
         self.report.readable_bytes = pos
         self.report.stop_reason = reason
 
@@ -243,7 +245,7 @@ class McapScanner:
             if length > RECORD_SIZE_LIMIT:
                 return self._stop(pos, f"the record at byte {pos} declares {length} bytes (damaged length)")
             if pos == len(MAGIC) and opcode != Opcode.HEADER:
-                return self._stop(pos, "the file has no header record")
+                return self._stop(pos, f"a {Opcode(opcode).name.lower()} record comes first")
             end = body + length
             if opcode == Opcode.FOOTER:
                 stream.seek(end)
@@ -294,7 +296,7 @@ class McapScanner:
 
     def _skip_chunk(self, pos: int, why: str) -> None:
         self.report.chunks_skipped += 1
-        self.report.problems.append(f"chunk at byte {pos} skipped: {why}")
+        self.report.problems.append(f"the chunk at byte {pos} is damaged ({why})")
         return None
 
 
