@@ -252,7 +252,7 @@ def _body_items(item, where, source, base, budget: Budget, present: int) -> list
     _only(item, BODY_KEYS, where, source)
     name = str(_required(item, "name", where, source))
     shape = _required(item, "shape", where, source)
-    if shape not in BODY_SIZES:
+    if not isinstance(shape, str) or shape not in BODY_SIZES:
         raise SceneError(f"{source}: {where}.shape: must be one of {', '.join(BODY_SIZES)}, got {shape!r}")
     size = _required(item, "size", where, source)
     size = [size] if isinstance(size, (int, float)) and not isinstance(size, bool) else size
@@ -400,10 +400,10 @@ def _sequence(value, where, source) -> list:
 def _vec(value, where, source) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an integer beyond the float range
         arr = None
     if arr is None or arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise SceneError(f"{source}: {where}: expected [x, y, z] of finite numbers, got {value!r}")
+        raise SceneError(f"{source}: {where}: expected [x, y, z] of finite numbers, got {_short(value)}")
     return arr
 
 
@@ -416,9 +416,20 @@ def _box(spec, where, source):
 
 
 def _number(value, where, source) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SceneError(f"{source}: {where}: expected a finite number, got {value!r}")
-    return float(value)
+    number = None
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range
+            pass
+    if number is None or not math.isfinite(number):
+        raise SceneError(f"{source}: {where}: expected a finite number, got {_short(value)}")
+    return number
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _positive(value, where, source) -> float:
