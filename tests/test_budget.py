@@ -140,3 +140,11 @@ def test_world_body_limit(world):
         w.add_body(BodySpec(name="c", **ball))
     w.add_body(BodySpec(name="a", **dict(ball, position=(0.1, 0.15, 0.3))))  # a replacement adds none
     assert w.body_names() == ["a", "b"]
+
+
+def test_on_cuda_device_bytes_are_checked_against_the_device(monkeypatch):
+    monkeypatch.setattr(B, "device_free_bytes", lambda device: 100 * B.MIB)
+    b = B.Budget(memory_headroom_mib=10)
+    b.check_memory("fits", 1, 80 * B.MIB, "cuda:0")  # the device bytes do not count against host RAM
+    with pytest.raises(B.BudgetError, match=r"about 95 MiB of cuda:0 memory, but only 100 MiB is free"):
+        b.check_memory("too big", 1, 95 * B.MIB, "cuda:0")

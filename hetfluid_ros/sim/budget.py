@@ -205,8 +205,7 @@ def device_free_bytes(device) -> int | None:
     try:
         import warp as wp
 
-        free = wp.get_device(device).free_memory
-        return int(free) if free else None
+        return int(wp.get_device(device).free_memory)  # CUDA: the driver's count (0 = full)
     except Exception:  # an old Warp, or no driver: skip the device check rather than guess
         return None
 
