@@ -183,3 +183,16 @@ def test_a_garbage_mesh_has_a_real_reason(session, tmp_path):
     [r] = s.requests("spawn")
     assert r.level == DiagnosticStatus.ERROR and "No module named" not in r.message
     assert "garbage.obj" in r.message and ("no triangles" in r.message or "cannot read" in r.message), r.message
+
+
+def test_a_scene_over_budget_stops_the_node_at_start(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    huge = tmp_path / "huge.yaml"
+    huge.write_text("fluid:\n  - box: {lo: [0, 0, 0], hi: [1000, 1000, 1000]}\n")
+    r = subprocess.run([sys.executable, "-m", "hetfluid_ros.ros.node", "--ros-args", "-p", f"scene:={huge}",
+                        "-p", "device:=cpu"], capture_output=True, text=True, timeout=120, env=dict(os.environ))
+    assert r.returncode == 2, r.stderr
+    assert "fluid[0] needs 125,000,000,000,000 particles" in r.stderr and "budget.max_particles" in r.stderr
