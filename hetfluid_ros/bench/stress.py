@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from ..sim.config import SolverConfig
 from ..sim.scenes import BUILTIN_SCENES
 from . import stress_cases as sc
 from .stress_cases import ENERGY_TOLERANCE, Settings
@@ -120,21 +121,29 @@ CASES_LIST = [
           sc.case_heavy_body_on_fluid, RUNS, NO_NAN, NO_ESCAPE, NO_GROWTH, no_penetration()),
     _case("dam_break_explicit_euler", "walls", "dam break with the explicit Euler integrator",
           sc.case_dam_break_explicit, RUNS, NO_NAN, NO_ESCAPE, NO_GROWTH),
-    # 5. bodies at speed
-    _case("box_floor_30", "bodies", "0.1 m box (1 kg) hits a floor at 30 m/s", P(sc.case_box_hits_floor, speed=30.0),
-          RUNS, NO_NAN, no_penetration(), NO_GROWTH),
-    _case("box_floor_50", "bodies", "0.1 m box (1 kg) hits a floor at 50 m/s", P(sc.case_box_hits_floor, speed=50.0),
-          RUNS, NO_NAN, no_penetration(), NO_GROWTH),
-    _case("ball_wall_50", "bodies", "ball R = 5 cm into a 4 cm static wall at 50 m/s",
-          P(sc.case_ball_into_wall, speed=50.0), RUNS, NO_NAN, ("tunnelled", "<=", 0), no_penetration(), NO_GROWTH),
-    _case("spawn_30mm_in_floor", "bodies", "0.1 m box spawned 30 mm into the floor: comes out gently",
-          P(sc.case_spawn_in_floor, depth=0.03), RUNS, NO_NAN, ("final_penetration_m", "<=", R),
-          ("max_speed", "<=", 3.0)),
-    _case("overlap_10_bodies", "bodies", "10 boxes (6 cm) spawned 1 cm apart: separate without exploding",
-          P(sc.case_overlapping_spawn, count=10), RUNS, NO_NAN, ("final_penetration_m", "<=", R),
-          ("max_speed", "<=", 5.0)),
-    _case("box_pile_343", "bodies", "7x7x7 boxes (6 cm) dropped into a tank (quick: 3x3x3)", sc.case_box_pile,
-          RUNS, NO_NAN, no_penetration(), NO_GROWTH, ("bodies_outside", "<=", 0)),
+    # 5. bodies at speed (stress_rigid_cases; 'escaped' and 'energy_drift' as its docstrings define them)
+    _case("box_floor_30", "bodies", "0.1 m box hits a floor at 30 m/s (quick: 0.05 s)",
+          P(sc.case_rigid, case="case_floor_impact", speed=30.0, quick={"duration": 0.05}),
+          RUNS, NO_NAN, ("escaped", "<=", 0), no_penetration(), ("energy_drift", "<=", ENERGY_TOLERANCE)),
+    _case("box_floor_50", "bodies", "0.1 m box hits a floor at 50 m/s (quick: 0.05 s)",
+          P(sc.case_rigid, case="case_floor_impact", speed=50.0, quick={"duration": 0.05}),
+          RUNS, NO_NAN, ("escaped", "<=", 0), no_penetration(), ("energy_drift", "<=", ENERGY_TOLERANCE)),
+    _case("ball_wall_50", "bodies", "3 cm ball into a 4 cm static wall at 50 m/s, no gravity (quick: 0.03 s)",
+          P(sc.case_rigid, case="case_wall_impact", speed=50.0, quick={"duration": 0.03}),
+          RUNS, NO_NAN, ("escaped", "<=", 0), no_penetration(), ("energy_drift", "<=", ENERGY_TOLERANCE)),
+    _case("spawn_30mm_in_floor", "bodies", "0.1 m box spawned 30 mm into the floor: comes out, not launched "
+          "(energy_drift = peak kinetic energy / m g depth; quick: 0.3 s)",
+          P(sc.case_rigid, case="case_spawn_in_floor", depth=0.03, quick={"duration": 0.3}),
+          RUNS, NO_NAN, ("escaped", "<=", 0), ("energy_drift", "<=", 1.0)),
+    _case("overlap_10_bodies", "bodies", "10 boxes spawned within 5 cm of one point, no gravity: separate at most at "
+          "max_separation_speed (energy_drift = peak kinetic energy / its allowance; quick: 4 boxes)",
+          P(sc.case_rigid, case="case_overlapping_spawn", count=10, quick={"count": 4}),
+          RUNS, NO_NAN, ("escaped", "<=", 0), ("max_speed", "<=", SolverConfig().max_separation_speed),
+          ("energy_drift", "<=", 1.0)),
+    _case("box_pile_343", "bodies", "7x7x7 boxes (6 cm) dropped into a tank, 2.5 s (quick: 2x2x2, 0.5 s)",
+          P(sc.case_rigid, case="case_pile", quick={"side": 2, "duration": 0.5}),
+          RUNS, NO_NAN, ("escaped", "<=", 0), no_penetration(), ("energy_drift", "<=", ENERGY_TOLERANCE),
+          ("creep_after_sleep", "<=", 0.001)),
     # 6. far from the origin
     _case("far_1e4", "far", "dam break shifted by 1e4 m on every axis vs at the origin (front, energy)",
           P(sc.case_far_from_origin, offset=1e4), RUNS, NO_NAN, NO_ESCAPE,

@@ -1,7 +1,9 @@
 """Stress cases: how each one is built and measured (the table of cases and bounds is in :mod:`.stress`).
 
 Every case takes a :class:`Settings` (device, quick, progress) and returns a dict of figures.
-Most run a :class:`Probe`, which steps a world frame by frame and keeps the common figures:
+The bodies-at-speed cases are the rigid engineer's (:mod:`.stress_rigid_cases`, through
+:func:`case_rigid`); the others run a :class:`Probe`, which steps a world frame by frame and keeps
+the common figures:
 
 - ``nan_count``: fluid particles and bodies with a non-finite position or velocity (end of run)
 - ``max_speed``: fastest finite fluid particle or body centre of mass over the run [m/s]
@@ -426,68 +428,21 @@ def case_dam_break_explicit(s: Settings) -> dict:
     return Probe(world, s).run(0.35 if s.quick else 1.0).figures()
 
 
-# -- 5. bodies at speed ---------------------------------------------------------------------------
-IMPACT_FRAME = 1e-4  # [s] frame length of impact cases: contacts last well under a millisecond
+# -- 5. bodies at speed: the rigid engineer's cases (stress_rigid_cases), in this suite's terms --------
+def case_rigid(s: Settings, case: str, quick: dict | None = None, **size) -> dict:
+    """Run ``stress_rigid_cases.<case>`` (its defaults are the issue's sizes; ``quick`` overrides them)
+    and rename its figures: ``max_penetration`` (deepest sphere overlap with a static contact
+    point, sampled every contact substep) becomes ``penetration_m``; ``escaped`` keeps that module's
+    meaning (bodies or spheres that ended where they must not be); ``energy_drift`` its fraction."""
+    from . import stress_rigid_cases
 
-
-def case_box_hits_floor(s: Settings, speed: float) -> dict:
-    b = floor_builder()
-    b.add_body(box("box", (0.1, 0.1, 0.1), (0.0, 0.0, 0.1), (0.0, 0.0, -speed), restitution=0.5))
-    return Probe(world_from(b, s), s).run(0.02 if s.quick else 0.05, IMPACT_FRAME).figures()
-
-
-def case_ball_into_wall(s: Settings, speed: float) -> dict:
-    """A ball (R = 0.05 m) flies at a static wall 4 cm thick; the ball must come back."""
-    b = builder(spacing=0.02, sleep_time=0.0)
-    wall_lo, wall_hi = np.array([0.2, -0.3, -0.3]), np.array([0.24, 0.3, 0.3])
-    b.add_box(wall_lo, wall_hi, name="wall")
-    b.add_body(BodySpec("ball", "sphere", (0.05,), position=(0.0, 0.0, 0.0), linear_velocity=(speed, 0.0, 0.0),
-                        density=1000.0, restitution=0.5))
-    world = world_from(b, s)
-    beyond = []
-    probe = Probe(world, s).run(0.012 if s.quick else 0.03, IMPACT_FRAME,
-                                every=lambda w: beyond.append(float(w.body_centers_of_mass()[0, 0]) > wall_lo[0]))
-    return {**probe.figures(), "tunnelled": int(beyond[-1]) if beyond else 0,
-            "final_velocity_x": float(world.body_velocities()[0][0, 0])}
-
-
-def case_spawn_in_floor(s: Settings, depth: float) -> dict:
-    """A 0.1 m box spawned with its bottom ``depth`` [m] below the floor face; it must come out gently."""
-    b = floor_builder()
-    b.add_body(box("box", (0.1, 0.1, 0.1), (0.0, 0.0, 0.05 - depth)))
-    world = world_from(b, s)
-    figures = Probe(world, s).run(0.5 if s.quick else 1.0).figures()
-    return {**figures, "max_separation_speed": world.model.config.max_separation_speed}
-
-
-def case_overlapping_spawn(s: Settings, count: int) -> dict:
-    """``count`` 6 cm boxes spawned 1 cm apart (nearly on top of each other) above a floor."""
-    b = floor_builder()
-    for k in range(count):
-        b.add_body(box(f"b{k}", (0.06, 0.06, 0.06), (0.01 * k, 0.0, 0.2 + 0.01 * k)))
-    world = world_from(b, s)
-    figures = Probe(world, s).run(0.3 if s.quick else 1.5).figures()
-    return {**figures, "max_separation_speed": world.model.config.max_separation_speed}
-
-
-def body_pile(s: Settings, n_side: int, size: float, shape: str, duration: float) -> dict:
-    """n_side^3 bodies in a grid above the floor of an open tank, dropped to pile up."""
-    gap = 1.5 * size
-    width = n_side * gap + 0.1
-    b = builder(spacing=0.02, sleep_time=0.5)
-    b.add_tank([0.0, 0.0, 0.0], [width, width, 0.3 + n_side * gap], open_top=True)
-    dims = (size, size, size) if shape == "box" else (0.5 * size,)
-    for i, j, k in np.ndindex(n_side, n_side, n_side):
-        pos = (0.05 + (i + 0.5) * gap + 0.1 * size * (k % 2), 0.05 + (j + 0.5) * gap, 0.1 + (k + 0.5) * gap)
-        b.add_body(BodySpec(f"b{i}_{j}_{k}", shape, dims, position=pos, density=500.0))
-    world = world_from(b, s)
-    probe = Probe(world, s).run(duration)
-    com = world.body_centers_of_mass()
-    return {**probe.figures(), "bodies_outside": count_outside(com, tanks(world))}
-
-
-def case_box_pile(s: Settings) -> dict:
-    return body_pile(s, 3 if s.quick else 7, 0.06, "box", 0.5 if s.quick else 1.5)
+    result = getattr(stress_rigid_cases, case)(s.device, **size, **((quick or {}) if s.quick else {}))
+    out = {k: v for k, v in result.items() if k not in ("outcome", "wall_s", "error", "max_penetration")}
+    out["penetration_m"] = result.get("max_penetration")
+    if result.get("error"):
+        out["error"] = result["error"]
+        out["clear"] = result["error"].startswith(("SimulationDiverged", "ValueError", "BudgetError"))
+    return out
 
 
 # -- 6. far from the origin -----------------------------------------------------------------------
@@ -587,7 +542,18 @@ def case_body_into_fluid(s: Settings, speed: float) -> dict:
 
 
 def case_ball_pile(s: Settings) -> dict:
-    return body_pile(s, 5 if s.quick else 10, 0.02, "sphere", 0.5 if s.quick else 1.0)
+    """n^3 balls (2 cm, one sphere each) in a grid above the floor of an open tank, dropped to pile up."""
+    n, size = 5 if s.quick else 10, 0.02
+    gap = 1.5 * size
+    width = n * gap + 0.1
+    b = builder(spacing=0.02, sleep_time=0.5)
+    b.add_tank([0.0, 0.0, 0.0], [width, width, 0.3 + n * gap], open_top=True)
+    for i, j, k in np.ndindex(n, n, n):
+        pos = (0.05 + (i + 0.5) * gap + 0.1 * size * (k % 2), 0.05 + (j + 0.5) * gap, 0.1 + (k + 0.5) * gap)
+        b.add_body(BodySpec(f"b{i}_{j}_{k}", "sphere", (0.5 * size,), position=pos, density=500.0))
+    world = world_from(b, s)
+    probe = Probe(world, s).run(0.5 if s.quick else 1.0)
+    return {**probe.figures(), "bodies_outside": count_outside(world.body_centers_of_mass(), tanks(world))}
 
 
 def case_soak_slosh(s: Settings) -> dict:
