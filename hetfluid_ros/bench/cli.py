@@ -68,11 +68,14 @@ def _stress(args, device: str) -> int:
         print(f"hetfluid-bench: error: unknown case {unknown[0]!r} (see --list)", file=sys.stderr)
         return 2
     print(f"stress on {stress.describe_device(device)}, {'quick' if args.quick else 'default'} resolution")
-    result = stress.run(names, device, args.quick)
-    write_result(result, args.json, echo=False)
-    if args.markdown:
-        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.markdown).write_text(stress.markdown(result))
+
+    def write(result: dict) -> None:  # after every case, so a long run keeps what it measured
+        write_result(result, args.json, echo=False)
+        if args.markdown:
+            Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.markdown).write_text(stress.markdown(result))
+
+    result = stress.run(names, device, args.quick, after_case=write)
     summary = result["summary"]
     print(f"{summary['passed']}/{summary['cases']} cases within their bounds"
           + (f"; failed: {', '.join(summary['failed'])}" if summary["failed"] else ""))

@@ -101,9 +101,10 @@ CASES_LIST = [
           P(sc.case_rest_tank, viscosity=0.0), RUNS, NO_NAN, NO_ESCAPE, NO_GROWTH),
     # 2. retry in a carving frame
     _case("retry_carve", "retry", "a body added inside the fluid; that frame's first attempt is forced to fail "
-          "its speed check: the retry must keep the carved fluid (not reset it to the origin)",
+          "its runaway check: the retry must keep the carved fluid (not reset it to the origin) and end where "
+          "an unforced frame ends",
           sc.case_retry_carve, ("recovered",), NO_NAN, ("attempts_in_carving_frame", ">=", 2),
-          ("particles_at_origin", "<=", 0), ("deviation_from_unforced_m", "<=", 0.01), NO_ESCAPE),
+          ("particles_at_origin", "<=", 0), ("deviation_from_unforced_dx", "<=", 0.5), NO_ESCAPE),
     # 3. fast but physical flows
     _case("free_fall_slab_2m", "fast_flow", "4 cm water slab dropped 2 m onto the floor of a closed tank",
           sc.case_free_fall_slab, ("stable",), NO_NAN, ("retries", "<=", 0), NO_ESCAPE, NO_GROWTH),
@@ -213,8 +214,12 @@ def describe_device(device: str) -> str:
     return f"{device} ({d.name}, {os.cpu_count()} host cores)" if d.is_cpu else f"{device} ({d.name})"
 
 
-def run(names, device: str, quick: bool, progress: bool = True, echo=print) -> dict:
-    """Run the named cases; returns the result dict that :func:`markdown` and the JSON writer take."""
+def run(names, device: str, quick: bool, progress: bool = True, echo=print, after_case=None) -> dict:
+    """Run the named cases; returns the result dict that :func:`markdown` and the JSON writer take.
+
+    ``after_case(result)``, if given, gets the result so far after every case (a long run can
+    write its partial results as it goes).
+    """
     result = {"suite": "stress", "device": device, "device_description": describe_device(device),
               "quick": bool(quick), "cases": {}}
     for name in names:
@@ -222,8 +227,11 @@ def run(names, device: str, quick: bool, progress: bool = True, echo=print) -> d
         r = result["cases"][name] = run_case(CASES[name], settings)
         if echo:
             echo(f"{name}: {r['outcome']}, {'pass' if r['pass'] else 'FAIL'} ({r['reason']}) {r['wall_s']:.1f}s")
-    failed = [n for n, r in result["cases"].items() if not r["pass"]]
-    result["summary"] = {"cases": len(names), "passed": len(names) - len(failed), "failed": failed}
+        failed = [n for n, r in result["cases"].items() if not r["pass"]]
+        result["summary"] = {"cases": len(result["cases"]), "passed": len(result["cases"]) - len(failed),
+                             "failed": failed}
+        if after_case is not None:
+            after_case(result)
     return result
 
 

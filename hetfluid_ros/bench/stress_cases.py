@@ -367,7 +367,7 @@ def case_retry_carve(s: Settings) -> dict:
     probe.run(0.2 if s.quick else 0.5)
     return {**probe.figures(), "attempts_in_carving_frame": attempts,
             "particles_at_origin": int((np.linalg.norm(x, axis=1) < 1e-6).sum()),
-            "deviation_from_unforced_m": deviation, "spacing": spacing}
+            "deviation_from_unforced_dx": deviation / spacing}
 
 
 # -- 3. fast but physical flows -------------------------------------------------------------------
