@@ -27,7 +27,7 @@ from test_node_requests import TINY_SCENE
 
 START_TIMEOUT_S = 120.0  # includes Warp kernel compilation on a machine without a cache
 RECORD_WALL_S = 3.0
-FLUSH_INTERVAL_S = 1.0  # the recorder's default
+FLUSH_INTERVAL_S = 1.0  # the node's default (mcap.flush_interval_s)
 LOSS_BOUND_S = 1.5  # the flush interval plus the writer's and the kill's latency
 
 
@@ -102,6 +102,7 @@ def test_killed_recording_loses_at_most_about_a_second(killed_run):
     # the run's description was written at the start, so the unfinished file still resimulates
     setup = replay.recording_setup(killed_run["mcap"])
     assert setup["meta"]["device"] == "cpu" and setup["summary"] == {}
+    assert setup["parameters"]["mcap.flush_interval_s"] == FLUSH_INTERVAL_S
 
 
 def test_recovered_file_is_complete_and_decodes_everywhere(killed_run, capsys):

@@ -18,6 +18,7 @@ from hetfluid_ros.cli import render as R
 from hetfluid_ros.io.png import read_png
 from hetfluid_ros.cli.replay import compare_recordings, extract_inputs, resimulate
 from hetfluid_ros.io import convert, mcap_read
+from hetfluid_ros.io.mcap_log import McapRecorder
 from hetfluid_ros.ros import parameters as P
 from hetfluid_ros.ros.recording import SessionRecorder, default_topics, scene_yaml_text
 from hetfluid_ros.ros.runner import (FLUID_ADD, RESET, SPAWN, OutputSettings, SimRunner, build_outputs, build_world,
@@ -284,20 +285,21 @@ def test_an_unfinished_recording_resimulates_renders_and_recovers(live, tmp_path
         live["runner"].frame_dt_ns
 
 
-def _bad_inputs(live, tmp_path):
+def _bad_inputs(tmp_path):
     random_bytes = tmp_path / "random.mcap"
     random_bytes.write_bytes(np.random.default_rng(1).integers(0, 256, 5000, dtype=np.uint8).tobytes())
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
+    McapRecorder(tmp_path / "valid.mcap").close()
     header_only = tmp_path / "header_cut.mcap"
-    header_only.write_bytes(live["mcap"].read_bytes()[:20])
+    header_only.write_bytes((tmp_path / "valid.mcap").read_bytes()[:20])
     return {"missing": tmp_path / "missing.mcap", "folder": tmp_path, "empty": empty, "random": random_bytes,
             "cut in its header": header_only}
 
 
 @pytest.mark.parametrize("tool", ["republish", "resimulate", "recover", "render"])
-def test_bad_inputs_end_in_one_line_and_exit_code_2(live, tmp_path, tool):
-    for what, path in _bad_inputs(live, tmp_path).items():
+def test_bad_inputs_end_in_one_line_and_exit_code_2(tmp_path, tool):
+    for what, path in _bad_inputs(tmp_path).items():
         out = tmp_path / "out.png" if tool == "render" else tmp_path / "out.mcap"
         argv = {"republish": ("replay", path, "--wait", "0"), "resimulate": ("replay", path, "--resimulate", "--out", out),
                 "recover": ("replay", "--recover", path, out), "render": ("render", path, "--out", out)}[tool]

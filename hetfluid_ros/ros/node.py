@@ -120,7 +120,8 @@ class HetfluidNode(Node):
                 "bodies_available": self.runner.bodies,
                 "node": self.get_fully_qualified_name(), "started_wall": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                                         time.gmtime())},
-                qos={k: pub.qos_profile for k, pub in self._pubs.items()})  # as offered, overrides included
+                qos={k: pub.qos_profile for k, pub in self._pubs.items()},  # as offered, overrides included
+                flush_interval_s=values["mcap.flush_interval_s"])
             self.get_logger().info(f"recording to {mcap_path}")
 
         # simulation thread

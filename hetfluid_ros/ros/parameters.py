@@ -61,6 +61,9 @@ NODE_PARAMS = (
              "s", 0.0, 1e9, read_only=True),
     ParamDef("mcap.path", "", "record every output and every applied input to this MCAP file (empty = off; "
              "an existing file is refused)", read_only=True),
+    ParamDef("mcap.flush_interval_s", 1.0, "longest a recorded message waits before it reaches the file: at "
+             "most this much is lost if the node is killed (SIGKILL, crash); smaller compresses worse", "s",
+             0.01, 3600.0, read_only=True),
     ParamDef("max_spheres_per_body", 20000, "largest sphere count one body may be discretised into "
              "(a spawn needing more is rejected)", "", 1, 10_000_000, read_only=True),
     ParamDef("start_paused", False, "start paused (use ~/pause or ~/step)", read_only=True),
