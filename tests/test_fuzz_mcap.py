@@ -228,3 +228,19 @@ def test_the_tools_end_in_one_line_and_exit_code_2_or_succeed(valid, cut, flip):
         assert len(lines) <= 2 and sum(line.startswith(f"{tool}: error: ") for line in lines) == (code == 2), err
         if code == 2:
             assert lines[-1].startswith(f"{tool}: error: ")
+
+
+def test_a_damaged_chunk_of_a_complete_file_is_an_error_and_recovery_skips_only_it(valid):
+    data = bytearray(valid["data"])
+    (first_end, first_count), (second_end, second_count) = valid["chunk_ends"][:2]
+    data[(first_end + second_end) // 2] ^= 0xFF  # inside the second chunk's compressed data
+    path = _fuzzed(valid, bytes(data))
+    with pytest.raises(RecordingError, match="damaged.*--recover"):
+        list(mcap_read.iter_messages(path))
+    out = valid["tmp"] / "salvaged.mcap"
+    if out.exists():
+        out.unlink()
+    result = recover(path, out)
+    assert result.report.chunks_skipped == 1 and result.messages_without_channel == 0
+    kept = valid["written"][:first_count] + valid["written"][first_count + second_count:]
+    assert _raw_messages(out) == kept

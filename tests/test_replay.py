@@ -301,8 +301,10 @@ def _bad_inputs(tmp_path):
 def test_bad_inputs_end_in_one_line_and_exit_code_2(tmp_path, tool):
     for what, path in _bad_inputs(tmp_path).items():
         out = tmp_path / "out.png" if tool == "render" else tmp_path / "out.mcap"
-        argv = {"republish": ("replay", path, "--wait", "0"), "resimulate": ("replay", path, "--resimulate", "--out", out),
-                "recover": ("replay", "--recover", path, out), "render": ("render", path, "--out", out)}[tool]
+        argv = {"republish": ("replay", path, "--wait", "0"),
+                "resimulate": ("replay", path, "--resimulate", "--out", out),
+                "recover": ("replay", "--recover", path, out),
+                "render": ("render", path, "--out", out)}[tool]
         r = _run_cli(*argv)
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1 and ": error: " in lines[0], (what, r.stderr)

@@ -63,13 +63,16 @@ class FileCheck:
     """Closed properly: summary and footer present and intact, every chunk sound."""
     report: ScanReport | None
     """The scan of a file that is not complete (None for a complete one, which is not scanned)."""
+    damaged: bool = False
+    """The file was closed (it has a footer) but some of it is unreadable: not merely unfinished."""
 
     def warning(self) -> str | None:
         """One line for stderr about an incomplete file; None for a complete one."""
         if self.complete:
             return None
-        kind = "damaged recording" if self.report.complete else "unfinished recording"
-        return f"{kind}, reading what is recoverable: {self.report.describe()}"
+        if self.damaged:
+            return f"damaged recording ('hetfluid-replay --recover' salvages what is readable): {self.report.describe()}"
+        return f"unfinished recording, reading what is recoverable: {self.report.describe()}"
 
 
 def check(path: str | os.PathLike) -> FileCheck:
@@ -78,7 +81,8 @@ def check(path: str | os.PathLike) -> FileCheck:
     Raises:
         RecordingError: missing, unreadable, empty or not an MCAP file.
     """
-    if read_trusted_summary(path) is not None:
+    closed = read_trusted_summary(path) is not None
+    if closed:
         scanner = McapScanner(path, decode_chunks=False)
         for _ in scanner.blocks():  # the data section's framing must hold too (chunks are not read)
             pass
@@ -87,7 +91,7 @@ def check(path: str | os.PathLike) -> FileCheck:
     scanner = McapScanner(path)
     for _ in scanner.blocks():
         pass
-    return FileCheck(False, scanner.report)
+    return FileCheck(False, scanner.report, damaged=closed or scanner.report.complete)
 
 
 def log_time_range(path: str | os.PathLike) -> tuple[int, int] | tuple[None, None]:
@@ -162,8 +166,8 @@ def iter_messages(
     one chunk are sorted, and a message is held back until no later chunk can hold an earlier one.
 
     Raises:
-        RecordingError: not an MCAP file; a complete file with a damaged chunk; a message that cannot be
-            decoded (its type is not installed, or its bytes do not match its schema).
+        RecordingError: not an MCAP file; a complete file (intact summary) with a damaged chunk or record;
+            a message that cannot be decoded (its type is not installed, or its bytes do not match its schema).
     """
     selected = None if topics is None else set(topics)
     summary = read_trusted_summary(path)  # seeds schemas and channels: a damaged first chunk loses none
@@ -189,6 +193,9 @@ def iter_messages(
                 if channel is not None and (selected is None or channel.topic in selected):
                     heapq.heappush(pending, (record.log_time, order, record))
                     order += 1
+    if summary is not None and not scanner.report.complete:  # the summary promised more than is readable
+        raise RecordingError(f"{os.fspath(path)}: {scanner.report.stop_reason}; "
+                             "hetfluid-replay --recover salvages the rest")
     while pending:
         yield _decode(path, schemas, channels, heapq.heappop(pending)[2])
 
