@@ -582,15 +582,18 @@ def case_coincident_particles(s: Settings) -> dict:
 
 
 def case_mass_ratio(s: Settings, ratio: float) -> dict:
-    """A heavy box resting on a light one (density ratio ``ratio``) on a floor."""
+    """A heavy box resting on a light one (density ratio ``ratio``) on a floor; 2x2x2 spheres each,
+    the heavy one shifted by a sphere radius so its spheres nest in the light one's hollows (sphere
+    on sphere would be an unstable stack) and spawned at its nested height."""
     b = floor_builder(contact_stiffness=1e4)
-    light, heavy = 10.0, 10.0 * ratio
-    b.add_body(box("light", (0.1, 0.1, 0.1), (0.0, 0.0, 0.06), density=light, sphere_radius=0.025))
-    b.add_body(box("heavy", (0.1, 0.1, 0.1), (0.0, 0.0, 0.165), density=heavy, sphere_radius=0.025))
+    light, heavy, r = 10.0, 10.0 * ratio, 0.025
+    b.add_body(box("light", (0.1, 0.1, 0.1), (0.0, 0.0, 0.05), density=light, sphere_radius=r))
+    nested = 2 * r + math.sqrt(4 * r * r - 2 * r * r)  # COM height above the light box's: one layer in a hollow
+    b.add_body(box("heavy", (0.1, 0.1, 0.1), (r, r, 0.05 + nested + 0.002), density=heavy, sphere_radius=r))
     world = world_from(b, s)
     gap0 = float(np.diff(world.body_centers_of_mass()[:, 2])[0])
     gaps = []
-    probe = Probe(world, s).run(0.3 if s.quick else 2.0,
+    probe = Probe(world, s).run(0.15 if s.quick else 2.0,
                                 every=lambda w: gaps.append(float(np.diff(w.body_centers_of_mass()[:, 2])[0])))
     return {**probe.figures(), "gap_loss_m": gap0 - min(gaps, default=gap0), "mass_ratio": ratio}
 
