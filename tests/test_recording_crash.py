@@ -26,7 +26,7 @@ from hetfluid_ros.io import convert, mcap_read
 from test_node_requests import TINY_SCENE
 
 START_TIMEOUT_S = 120.0  # includes Warp kernel compilation on a machine without a cache
-RECORD_WALL_S = 3.0
+RECORD_WALL_S = 3.5  # the kill's phase against the 1 s flushes varies with discovery time, run to run
 FLUSH_INTERVAL_S = 1.0  # the node's default (mcap.flush_interval_s)
 LOSS_BOUND_S = 1.5  # the flush interval plus the writer's and the kill's latency
 

@@ -127,7 +127,7 @@ class _StrictStream(ReadDataStream):
     def read(self, length: int) -> bytes:
         if length < 0:
             raise EndOfFile()
-        data = super().read(length) if length else b""
+        data = super().read(length)
         if len(data) != length:
             raise EndOfFile()
         return data
