@@ -244,3 +244,33 @@ def test_a_damaged_chunk_of_a_complete_file_is_an_error_and_recovery_skips_only_
     assert result.report.chunks_skipped == 1 and result.messages_without_channel == 0
     kept = valid["written"][:first_count] + valid["written"][first_count + second_count:]
     assert _raw_messages(out) == kept
+
+
+JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=8),
+                    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+                    max_leaves=6)
+METADATA_VALUE = st.one_of(st.text(max_size=20), JSON.map(json.dumps),
+                           st.dictionaries(st.sampled_from(sorted(TOPICS)), JSON, max_size=3).map(json.dumps))
+
+
+@settings(FUZZ, max_examples=40)
+@given(meta=st.dictionaries(st.sampled_from(["scene", "device", "parameters", "solver_overrides", "topics",
+                                             "frame_dt_ns", "scene_yaml"]), METADATA_VALUE))
+def test_any_run_metadata_gives_a_setup_or_a_recording_error(valid, meta):
+    """The metadata record lies outside the CRC-checked chunks: whatever it says, the tools stay clean."""
+    path = valid["tmp"] / "odd_metadata.mcap"
+    if path.exists():
+        path.unlink()
+    with McapRecorder(path) as rec:
+        rec.add_topic(TOPICS["cloud"], PointCloud2, "sensor_data")
+        rec.add_metadata("hetfluid", meta)
+        rec.write(TOPICS["cloud"], _cloud(0), 0)
+    try:
+        setup = replay.recording_setup(path)
+    except RecordingError as error:
+        assert str(error)
+    else:
+        assert all(isinstance(setup[k], dict) for k in ("parameters", "overrides", "topics"))
+    png = valid["tmp"] / "odd.png"
+    code, err = _cli(render.main, [str(path), "--out", str(png), "--width", "32", "--overwrite"])
+    assert code in (0, 2) and "Traceback" not in err and len(err.splitlines()) <= 1, err

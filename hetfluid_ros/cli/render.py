@@ -67,8 +67,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".gif"):
-        print("hetfluid-render: error: --out must end in .png or .gif", file=sys.stderr)
-        return 2
+        return _error("--out must end in .png or .gif")
     if not Path(args.input).is_file():
         return _error(f"{args.input!r} is a folder, not a recording" if Path(args.input).is_dir()
                       else f"no such file {args.input!r}")
@@ -99,8 +98,8 @@ def _topics(path) -> dict:
             topics = json.loads(meta["topics"])
         except ValueError:
             topics = None
-        if not isinstance(topics, dict):
-            raise mcap_read.RecordingError(f"{path}: metadata 'topics' is not a JSON object")
+        if not (isinstance(topics, dict) and all(isinstance(t, str) for t in topics.values())):
+            raise mcap_read.RecordingError(f"{path}: metadata 'topics' is not a JSON object of topic names")
         return topics
     infos = mcap_read.list_topics(path)
     pick = lambda suffix, t: next((i.topic for i in infos if i.topic.endswith(suffix) and i.type_name == t), None)  # noqa: E731

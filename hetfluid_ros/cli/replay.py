@@ -142,6 +142,8 @@ def recording_setup(path) -> dict:
             raise mcap_read.RecordingError(f"{path}: metadata {field!r} is not valid JSON") from None
         if not isinstance(setup[key], dict):
             raise mcap_read.RecordingError(f"{path}: metadata {field!r} is not a JSON object")
+    if not all(isinstance(t, str) for t in setup["topics"].values()):
+        raise mcap_read.RecordingError(f"{path}: metadata 'topics' does not map keys to topic names")
     for field in ("scene", "device"):
         if field not in m:
             raise mcap_read.RecordingError(f"{path}: metadata record '{METADATA_NAME}' lacks {field!r}")
