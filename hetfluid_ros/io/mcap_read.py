@@ -60,7 +60,7 @@ class FileCheck:
     """Whether a recording is complete; for one that is not, what a scan recovers from it."""
 
     complete: bool
-    """Closed properly: summary and footer present and intact, every chunk sound."""
+    """Closed properly: footer, intact summary and sound record framing (chunks are verified when read)."""
     report: ScanReport | None
     """The scan of a file that is not complete (None for a complete one, which is not scanned)."""
     damaged: bool = False
@@ -76,22 +76,18 @@ class FileCheck:
 
 
 def check(path: str | os.PathLike) -> FileCheck:
-    """Check a recording: O(1) for a complete file (footer and summary CRC), a full scan otherwise.
+    """Check a recording: cheap for a closed file (footer, summary CRC, record framing; no chunk is
+    decompressed), a full scan of any other.
 
     Raises:
         RecordingError: missing, unreadable, empty or not an MCAP file.
     """
     closed = read_trusted_summary(path) is not None
-    if closed:
-        scanner = McapScanner(path, decode_chunks=False)
-        for _ in scanner.blocks():  # the data section's framing must hold too (chunks are not read)
-            pass
-        if scanner.report.complete:
-            return FileCheck(True, None)
-    scanner = McapScanner(path)
-    for _ in scanner.blocks():
-        pass
-    return FileCheck(False, scanner.report, damaged=closed or scanner.report.complete)
+    # a closed file's data section must hold together too; its chunks are verified when they are read
+    if closed and McapScanner(path, decode_chunks=False).run().complete:
+        return FileCheck(True, None)
+    report = McapScanner(path).run()
+    return FileCheck(False, report, damaged=closed or report.complete)
 
 
 def log_time_range(path: str | os.PathLike) -> tuple[int, int] | tuple[None, None]:
@@ -100,10 +96,8 @@ def log_time_range(path: str | os.PathLike) -> tuple[int, int] | tuple[None, Non
     if summary is not None and summary.statistics is not None:
         stats = summary.statistics
         return (stats.message_start_time, stats.message_end_time) if stats.message_count else (None, None)
-    scanner = McapScanner(path)
-    for _ in scanner.blocks():
-        pass
-    return scanner.report.first_log_time_ns, scanner.report.last_log_time_ns
+    report = McapScanner(path).run()
+    return report.first_log_time_ns, report.last_log_time_ns
 
 
 def _offered_qos(channel: Channel) -> list[QoSProfile]:

@@ -220,6 +220,12 @@ class McapScanner:
             _check_magic(stream, size, self.path)
             yield from self._scan(stream, size)
 
+    def run(self) -> ScanReport:
+        """Scan the whole file for its report alone (see :meth:`blocks` for what raises)."""
+        for _ in self.blocks():
+            pass
+        return self.report
+
     def _stop(self, pos: int, reason: str) -> None:
         if pos == len(MAGIC):  # not even the header record: nothing says what the file is
             raise RecordingError(f"{self.path}: an MCAP file without a readable header record ({reason})")
