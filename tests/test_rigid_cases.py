@@ -50,12 +50,13 @@ def test_no_tunnelling_through_the_floor_at_5_m_s(shape, size):
     w = floor_world()
     w.add_body(BodySpec("b", shape, size, position=(0.0, 0.0, 0.12), linear_velocity=(0.0, 0.0, -5.0),
                         density=1000.0, restitution=0.3))
-    lowest = np.inf
+    lowest, rebound = np.inf, 0.0
     for _ in range(20):
         w.step_frame()
         lowest = min(lowest, float(w.rigid_sphere_positions()[:, 2].min()))
+        rebound = max(rebound, float(w.body_velocities()[0][0, 2]))
     assert lowest > -0.01  # sphere centres never reach the wall samples' layer (z = -0.01)
-    assert w.body_velocities()[0][0, 2] > -1.0
+    assert 0.0 < rebound < 5.0  # it bounced, and slower than it came (no energy gain)
 
 
 def test_bodies_spawned_overlapping_separate_gently():

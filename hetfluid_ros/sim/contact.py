@@ -4,15 +4,30 @@ Normal force: linear spring-dashpot on the overlap delta = r_i + r_j - |x_i - x_
 ``F_n = k delta - c v_n`` with ``c = 2 zeta sqrt(k m_eff)`` and
 ``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` (restitution e of the pair: the smaller of the two).
 The force is not clamped at zero, so a free contact has exactly the analytic restitution and
-duration ``t_c = pi / omega_d`` (separation at zero overlap). The push is capped so that it
-cannot raise the pair's normal separation speed above ``max_separation_speed`` within one
-substep (``F_n <= m_eff (v_max - v_n) / dt``): bodies spawned deep inside each other come apart
-at about that speed (a few times it for a body with many sphere pairs) instead of exploding;
-impacts and rebounds slower than v_max are unaffected (the cap is ~6 k delta_max there).
+duration ``t_c = pi / omega_d`` (separation at zero overlap). k is per body (the solver raises it
+for fast bodies so that an impact stops within a fraction of a sphere radius, see
+:mod:`.rigid.solver`); a pair uses the larger of its two bodies' k, which keeps e (c grows with
+sqrt(k)).
 
-Tangential force: viscously regularised Coulomb friction, ``F_t = -min(mu F_n+, c_t |v_t|) t``
-with ``c_t = 2 sqrt(k m_eff)`` (critical damping of the pair) and t the slip direction at the
-contact point; no tangential spring, so a body on a slope creeps slowly instead of sticking.
+Separation cap: a pair of bodies that was spawned overlapping (either body flagged
+"separating") is pushed apart no faster than ``max_separation_speed``: the push is limited to
+``m_cap (v_max - v_n) / dt`` with ``m_cap = P_i P_j / (P_i + P_j) / max(n_i, n_j)`` (P: the least
+effective mass of any point of the body, 1 / (1/M + R^2 / I_min); n: overlapping sphere pairs of
+each body), so the pairs of one body together can at most bring the normal separation speed of
+any of its points up to v_max, never past it, even through the spin they cause; such a pair never pulls, and
+its friction is bounded the same way (``m_cap |v_t| / dt``): deep overlaps make tens of pairs
+per sphere, whose summed explicit damping would otherwise overshoot and feed energy in. Other
+contacts (impacts, rebounds, resting) are not capped. Fluid particles in 'dem' coupling use the cap with the pair's
+own reduced mass.
+
+Tangential force (Cundall-Strack): a tangential spring ``k_t = TANGENT_STIFFNESS k`` on the
+stretch xi accumulated from the slip velocity over the contact's life (kept per sphere in
+``FRICTION_SLOTS`` history slots, keyed by the partner; turned into the current contact plane
+each substep) plus the viscous term ``c_t = 2 sqrt(k m_eff)``, limited to ``mu F_n+`` (on slip the
+stretch is cut back to the limit). So a body on a slope below the friction angle, or a box
+leaning in a pile, sticks instead of creeping. Without a free slot (or for capped spawn pairs)
+friction is viscous only, ``F_t = -min(mu F_n+, c_t |v_t|) t``. Both spheres of a pair keep
+mirrored stretches (same update with negated inputs), so the pair forces stay exact opposites.
 
 m_eff uses the masses of the two spheres (body mass / sphere count; a static partner is
 infinitely heavy). Every pair force is computed from both sides with the same function and
@@ -24,6 +39,9 @@ and static bodies' spheres (static hash, built once), fluid particles ('dem' cou
 from __future__ import annotations
 
 import warp as wp
+
+TANGENT_STIFFNESS = 2.0 / 7.0  # k_t / k_n: tangential and normal contact oscillations of a sphere alike
+FRICTION_SLOTS = 8  # tangential spring histories per sphere (a lattice sphere has <= 4 floor partners)
 
 
 @wp.func
@@ -48,14 +66,32 @@ def restitution_zeta(e: float):
 @wp.func
 def dem_pair_force(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3,
                    vj: wp.vec3, wj: wp.vec3, m_eff: float, k: float, e: float, mu: float,
-                   max_sep: float, inv_dt: float):
-    """Force on sphere i [N] from sphere j; d = x_i - x_j, v/w centre and body angular velocities.
+                   cap_mass: float, max_sep: float, inv_dt: float):
+    """Force on sphere i [N] from sphere j, viscous friction only (no history).
 
-    Returns vec3 zero when the spheres do not overlap.
+    d = x_i - x_j, v/w centre and body angular velocities. cap_mass [kg] > 0 caps the push at
+    ``cap_mass (max_sep - v_n) inv_dt`` (module docstring); 0 leaves it uncapped. Returns vec3
+    zero when the spheres do not overlap.
+    """
+    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, k, e, mu, cap_mass, max_sep, inv_dt,
+                                  wp.vec3(0.0), 0)
+    return f
+
+
+@wp.func
+def dem_pair_force_sticky(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3,
+                          vj: wp.vec3, wj: wp.vec3, m_eff: float, k: float, e: float, mu: float,
+                          cap_mass: float, max_sep: float, inv_dt: float, xi_old: wp.vec3, sticky: int):
+    """(force on sphere i [N], new tangential spring stretch [m]) of one pair (see dem_pair_force).
+
+    sticky = 1: friction is a tangential spring (k_t = TANGENT_STIFFNESS k, stretch xi_old of the
+    last substep turned into the contact plane, plus v_t dt) with the viscous term, limited to
+    mu F_n (Cundall-Strack; on slip the stretch is cut back to the limit). sticky = 0: viscous
+    Coulomb friction ``min(mu F_n, c_t |v_t|)`` (for pairs without history, and capped pairs).
     """
     delta = (ri + rj) - dist
     if delta <= 0.0 or dist <= 0.0:
-        return wp.vec3(0.0)
+        return wp.vec3(0.0), wp.vec3(0.0)
     n = d / dist
     ai = ri - 0.5 * delta  # centre -> contact point distances
     aj = rj - 0.5 * delta
@@ -66,15 +102,125 @@ def dem_pair_force(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, w
     root = wp.sqrt(k * m_eff)
     c = 2.0 * restitution_zeta(e) * root
     fn = k * delta - c * vn
-    if fn > 0.0:
-        fn = wp.min(fn, wp.max(m_eff * (max_sep - vn) * inv_dt, 0.0))
+    if cap_mass > 0.0:
+        fn = wp.clamp(fn, 0.0, wp.max(cap_mass * (max_sep - vn) * inv_dt, 0.0))
     f = fn * n
     vt = v_rel - vn * n
-    vt_len = wp.length(vt)
-    if mu > 0.0 and vt_len > 0.0:
-        ft = wp.min(mu * wp.max(fn, 0.0), 2.0 * root * vt_len)
-        f = f - (ft / vt_len) * vt
+    limit = mu * wp.max(fn, 0.0)
+    xi = wp.vec3(0.0)
+    if sticky != 0 and limit > 0.0:
+        xi = (xi_old - wp.dot(xi_old, n) * n) + vt / inv_dt
+        kt = TANGENT_STIFFNESS * k
+        ft = -kt * xi - (2.0 * root) * vt
+        ft_len = wp.length(ft)
+        if ft_len > limit:
+            ft = ft * (limit / ft_len)
+            xi = -(ft + (2.0 * root) * vt) / kt  # slipping: the stretch that gives the limit next substep
+        f = f + ft
+    else:
+        vt_len = wp.length(vt)
+        if limit > 0.0 and vt_len > 0.0:
+            ft_mag = wp.min(limit, 2.0 * root * vt_len)
+            if cap_mass > 0.0:  # many deep pairs: their summed drag must not reverse the slip in one step
+                ft_mag = wp.min(ft_mag, cap_mass * vt_len * inv_dt)
+            f = f - (ft_mag / vt_len) * vt
+    return f, xi
+
+
+@wp.func
+def find_slot(keys: wp.array(dtype=int), stamps: wp.array(dtype=int), base: int, key: int, step: int):
+    """(slot holding ``key`` from the previous substep or -1, a free slot or -1) among FRICTION_SLOTS
+    slots from ``base``. Free: not written in this or the previous substep."""
+    found = int(-1)
+    free = int(-1)
+    for m in range(FRICTION_SLOTS):
+        stamp = stamps[base + m]
+        if stamp == step - 1 and keys[base + m] == key:
+            found = base + m
+        if stamp < step - 1 and free < 0:
+            free = base + m
+    return found, free
+
+
+@wp.func
+def sticky_pair(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3, vj: wp.vec3,
+                wj: wp.vec3, m_eff: float, k: float, e: float, mu: float, max_sep: float, inv_dt: float,
+                keys: wp.array(dtype=int), stamps: wp.array(dtype=int), stretch: wp.array(dtype=wp.vec3),
+                base: int, key: int, step: int):
+    """Uncapped pair force [N] on sphere i with its tangential spring kept in sphere i's history
+    slots (``key`` names the partner); without a free slot the friction is viscous."""
+    found, free = find_slot(keys, stamps, base, key, step)
+    slot = found
+    if slot < 0:
+        slot = free
+    xi_old = wp.vec3(0.0)
+    if found >= 0:
+        xi_old = stretch[found]
+    sticky = int(0)
+    if slot >= 0:
+        sticky = 1
+    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, k, e, mu, 0.0, max_sep, inv_dt,
+                                  xi_old, sticky)
+    if slot >= 0:
+        keys[slot] = key
+        stamps[slot] = step
+        stretch[slot] = xi
     return f
+
+
+@wp.kernel
+def count_body_overlaps(rigid_grid: wp.uint64, sx: wp.array(dtype=wp.vec3), sphere_body: wp.array(dtype=int),
+                        body_radius: wp.array(dtype=float), rigid_reach: float,
+                        count_out: wp.array(dtype=int), depth_out: wp.array(dtype=float)):
+    """Per active sphere: how many spheres of other bodies it overlaps, and the deepest overlap [m]."""
+    s = wp.tid()
+    b = sphere_body[s]
+    xi = sx[s]
+    ri = body_radius[b]
+    count = int(0)
+    depth = float(0.0)
+    q = wp.hash_grid_query(rigid_grid, xi, ri + rigid_reach)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        bj = sphere_body[j]
+        if bj != b:
+            delta = ri + body_radius[bj] - wp.length(xi - sx[j])
+            if delta > 0.0:
+                count += 1
+                depth = wp.max(depth, delta)
+    count_out[s] = count
+    depth_out[s] = depth
+
+
+@wp.kernel
+def reduce_body_overlaps(sphere_start: wp.array(dtype=int), sphere_count: wp.array(dtype=int),
+                         sphere_pairs: wp.array(dtype=int), sphere_depth: wp.array(dtype=float),
+                         pairs_out: wp.array(dtype=int), depth_out: wp.array(dtype=float)):
+    """Per active body: its overlapping sphere pairs with other bodies and the deepest overlap [m]."""
+    k = wp.tid()
+    n = int(0)
+    depth = float(0.0)
+    s0 = sphere_start[k]
+    for s in range(s0, s0 + sphere_count[k]):
+        n += sphere_pairs[s]
+        depth = wp.max(depth, sphere_depth[s])
+    pairs_out[k] = n
+    depth_out[k] = depth
+
+
+@wp.kernel
+def static_overlap_depth(static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3),
+                         static_r: wp.array(dtype=float), static_reach: float, points: wp.array(dtype=wp.vec3),
+                         radius: float, depth_out: wp.array(dtype=float)):
+    """Deepest overlap [m] of each sphere (centre ``points``, ``radius``) with a static contact point."""
+    s = wp.tid()
+    xi = points[s]
+    depth = float(0.0)
+    q = wp.hash_grid_query(static_grid, xi, radius + static_reach)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        depth = wp.max(depth, radius + static_r[j] - wp.length(xi - static_x[j]))
+    depth_out[s] = depth
 
 
 @wp.kernel
@@ -82,16 +228,26 @@ def compute_sphere_contacts(
         rigid_grid: wp.uint64, sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3),
         sphere_body: wp.array(dtype=int), sphere_w: wp.array(dtype=wp.vec3), body_radius: wp.array(dtype=float),
         body_sphere_mass: wp.array(dtype=float), body_restitution: wp.array(dtype=float),
-        body_friction: wp.array(dtype=float), rigid_reach: float, k: float, max_sep: float, inv_dt: float,
+        body_friction: wp.array(dtype=float), body_stiffness: wp.array(dtype=float),
+        body_point_mass: wp.array(dtype=float), body_separating: wp.array(dtype=int),
+        body_overlap_pairs: wp.array(dtype=int), rigid_reach: float, max_sep: float, inv_dt: float,
         static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
         has_static: int, static_reach: float,
         fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
         has_fluid: int, fluid_radius: float, fluid_mass: float, fluid_omega2: float,
+        sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int), slot_stamp: wp.array(dtype=int),
+        slot_stretch: wp.array(dtype=wp.vec3), step: int,
         force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
     """Contact force [N] and torque about the sphere centre [N m] on each active sphere.
 
-    Pair forces are float32 and exact negatives of their mirror; they are summed in float64 so
-    that the per-body totals cancel to float64 rounding (momentum conservation)."""
+    body_stiffness: k per body [N/m]; body_point_mass [kg] (module docstring); body_separating: 1 for a body spawned
+    overlapping another (its body-body pairs get the separation cap); body_overlap_pairs: n per
+    body (read only for capped pairs). sphere_global: each sphere's index among all dynamic
+    spheres, which keys its FRICTION_SLOTS tangential spring slots (slot_key: partner, global
+    sphere index or -1 - static index; slot_stamp: substep ``step`` of the last write).
+    Pair forces are float32 and exact negatives of their
+    mirror; they are summed in float64 so that the per-body totals cancel to float64 rounding
+    (momentum conservation)."""
     s = wp.tid()
     b = sphere_body[s]
     xi = sx[s]
@@ -101,6 +257,8 @@ def compute_sphere_contacts(
     mi = body_sphere_mass[b]
     ei = body_restitution[b]
     mui = body_friction[b]
+    ki = body_stiffness[b]
+    base = sphere_global[s] * FRICTION_SLOTS
     f = wp.vec3d(wp.float64(0.0))
     t = wp.vec3d(wp.float64(0.0))
     zero = wp.vec3(0.0)
@@ -114,8 +272,23 @@ def compute_sphere_contacts(
             rj = body_radius[bj]
             if dist < ri + rj and dist > 0.0:
                 mj = body_sphere_mass[bj]
-                fij = dem_pair_force(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], mi * mj / (mi + mj), k,
-                                     wp.min(ei, body_restitution[bj]), wp.min(mui, body_friction[bj]), max_sep, inv_dt)
+                cap_mass = float(0.0)
+                if body_separating[b] != 0 or body_separating[bj] != 0:
+                    big_i = body_point_mass[b]
+                    big_j = body_point_mass[bj]
+                    pairs = wp.max(wp.max(body_overlap_pairs[b], body_overlap_pairs[bj]), 1)
+                    cap_mass = big_i * big_j / (big_i + big_j) / float(pairs)
+                m_eff = mi * mj / (mi + mj)
+                kij = wp.max(ki, body_stiffness[bj])
+                eij = wp.min(ei, body_restitution[bj])
+                muij = wp.min(mui, body_friction[bj])
+                fij = wp.vec3(0.0)
+                if cap_mass > 0.0:
+                    fij = dem_pair_force(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij,
+                                         cap_mass, max_sep, inv_dt)
+                else:
+                    fij = sticky_pair(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij, max_sep,
+                                      inv_dt, slot_key, slot_stamp, slot_stretch, base, sphere_global[j], step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_static:
@@ -125,7 +298,8 @@ def compute_sphere_contacts(
             dist = wp.length(d)
             rj = static_r[j]
             if dist < ri + rj and dist > 0.0:
-                fij = dem_pair_force(d, dist, ri, rj, vi, wi, zero, zero, mi, k, ei, mui, max_sep, inv_dt)
+                fij = sticky_pair(d, dist, ri, rj, vi, wi, zero, zero, mi, ki, ei, mui, max_sep, inv_dt,
+                                  slot_key, slot_stamp, slot_stretch, base, -1 - j, step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_fluid:
@@ -136,7 +310,7 @@ def compute_sphere_contacts(
             if dist < ri + fluid_radius and dist > 0.0:
                 m_eff = mi * fluid_mass / (mi + fluid_mass)
                 fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
-                                     m_eff * fluid_omega2, ei, 0.0, max_sep, inv_dt)
+                                     m_eff * fluid_omega2, ei, 0.0, m_eff, max_sep, inv_dt)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, fluid_radius, fij)
     force_out[s] = f

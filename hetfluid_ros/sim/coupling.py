@@ -113,5 +113,5 @@ def add_dem_fluid_accel(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp
             ms = body_sphere_mass[b]
             m_eff = ms * fluid_mass / (ms + fluid_mass)
             f += dem_pair_force(d, dist, fluid_radius, rs, vi, zero, sv[s], sphere_w[s], m_eff,
-                                m_eff * fluid_omega2, body_restitution[b], 0.0, max_sep, inv_dt)
+                                m_eff * fluid_omega2, body_restitution[b], 0.0, m_eff, max_sep, inv_dt)
     a[i] = a[i] + f / fluid_mass

@@ -162,11 +162,13 @@ class BodyArrays:
     Per body (shape (n, ...), float64 unless noted): x (COM [m]), q (xyzw), v [m/s], w [rad/s],
     mass [kg], inv_mass, inertia / inv_inertia (body frame, (n,3,3)), com_offset (COM in the
     source frame, (n,3)), radius (sphere radius [m]), sphere_mass [kg], bound_radius [m],
-    restitution, friction, sphere_start / sphere_count / sample_start / sample_count (int64).
+    restitution, friction, point_mass (the least effective mass of any body point [kg]),
+    sphere_start / sphere_count / sample_start / sample_count (int64).
     Concatenated: sphere_local (S,3), sample_local (B,3) in body frames [m].
     """
 
     STATE = ("x", "q", "v", "w")
+    BOOKKEEPING = ("rest_time", "asleep", "island", "separating", "stiffness", "stiffness_hold")  # kept on repack
 
     def __init__(self, names: list, specs: list, shapes: list, states: list):
         n = len(names)
@@ -191,6 +193,9 @@ class BodyArrays:
         self.sample_count = np.array([len(sh.samples) for sh in shapes], dtype=np.int64)
         self.sample_start = np.cumsum(self.sample_count) - self.sample_count
         self.bound_radius = np.array([sh.bound_radius for sh in shapes], dtype=np.float64)
+        # the smallest mass any point of the body shows to a push: 1 / (1/M + R^2 / I_min) [kg]
+        i_min = np.linalg.eigvalsh(self.inertia).min(axis=1) if n else np.zeros(0)
+        self.point_mass = 1.0 / (self.inv_mass + self.bound_radius**2 / i_min) if n else np.zeros(0)
         self.box_center = np.array([sh.box_center for sh in shapes], dtype=np.float64).reshape(n, 3)
         self.box_half = np.array([sh.box_half for sh in shapes], dtype=np.float64).reshape(n, 3)
         self.restitution = np.array([sp.restitution for sp in specs], dtype=np.float64)
@@ -202,6 +207,10 @@ class BodyArrays:
         self.sample_local = np.ascontiguousarray(self.sample_local, dtype=np.float64).reshape(-1, 3)
         self.rest_time = np.zeros(n)  # [s] resting on static geometry without interruption
         self.asleep = np.zeros(n, dtype=bool)
+        self.island = np.full(n, -1, dtype=np.int64)  # label of the sleeping island (-1: awake)
+        self.separating = np.zeros(n, dtype=bool)  # spawned overlapping a body, not yet apart
+        self.stiffness = np.zeros(n)  # [N/m] contact k of the last window (0: none yet)
+        self.stiffness_hold = np.zeros(n)  # [s] k may not drop before this runs out (an impact lasts)
 
     def world_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """World AABBs (lo, hi), (n, 3) [m], of each body's oriented body-frame box."""
@@ -215,13 +224,11 @@ class BodyArrays:
         return self.x[k].copy(), self.q[k].copy(), self.v[k].copy(), self.w[k].copy()
 
     def snapshot(self) -> tuple:
-        return tuple(getattr(self, a).copy() for a in self.STATE) + (self.rest_time.copy(), self.asleep.copy())
+        return tuple(getattr(self, a).copy() for a in self.STATE + self.BOOKKEEPING)
 
     def restore(self, snap: tuple) -> None:
-        for a, value in zip(self.STATE, snap[:4]):
+        for a, value in zip(self.STATE + self.BOOKKEEPING, snap):
             getattr(self, a)[...] = value
-        self.rest_time[...] = snap[4]
-        self.asleep[...] = snap[5]
 
 
 def initial_state(spec: BodySpec, shape: BodyShape) -> tuple:
@@ -441,3 +448,24 @@ def integrate_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v
     check = xs[0] + xs[1] + xs[2] + v_new[0] + v_new[1] + v_new[2] + w_new[0] + w_new[1] + w_new[2] + norm
     if not wp.isfinite(check) or wp.length(v_new) > speed_limit:
         wp.atomic_add(bad_count, 0, 1)
+
+
+@wp.kernel
+def cap_separating_bodies(v: wp.array(dtype=wp.vec3d), w: wp.array(dtype=wp.vec3d),
+                          v_start: wp.array(dtype=wp.vec3d), w_start: wp.array(dtype=wp.vec3d),
+                          separating: wp.array(dtype=int), spin_cap: wp.array(dtype=wp.float64),
+                          speed_cap: wp.float64, gravity: wp.vec3d, dt: wp.float64):
+    """After a step, bound a "separating" body's speed [m/s] by max(speed_cap, its free-flight
+    speed) and its angular speed [rad/s] by max(spin_cap, its start value): pushes out of a spawn
+    overlap never leave a body faster than the cap (the overlap energy stays in the springs)."""
+    k = wp.tid()
+    if separating[k] == 0:
+        return
+    limit = wp.max(speed_cap, wp.length(v_start[k] + gravity * dt))
+    speed = wp.length(v[k])
+    if speed > limit:
+        v[k] = v[k] * (limit / speed)
+    spin_limit = wp.max(spin_cap[k], wp.length(w_start[k]))
+    spin = wp.length(w[k])
+    if spin > spin_limit:
+        w[k] = w[k] * (spin_limit / spin)

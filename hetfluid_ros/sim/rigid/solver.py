@@ -12,9 +12,27 @@ after the substeps have been launched (so on CUDA this overlaps the queued GPU w
 same arithmetic as the kernel. ``broad_phase='gpu_all'`` makes every awake body active; the
 trajectories are the same because a free body gets exactly zero contact force on the GPU.
 
-Sleeping (``sleep_time`` > 0): a body that stays slower than ``sleep_speed`` while touching
-static geometry or other bodies for ``sleep_time`` seconds is frozen (velocities zeroed) until
-the fluid or an awake body's box touches it; it then wakes with zero velocity.
+Contact stiffness and step follow the body speeds (:meth:`RigidSolver.contact_stiffness`):
+each window, a touching body's k is raised from ``contact_stiffness`` so that its fastest
+sphere, carrying the body mass of one face (M / N^(2/3)), stops within ``IMPACT_OVERLAP`` sphere
+radii; the contact substep is then ``t_c / contact_steps`` of the stiffest, lightest pair and
+short enough that no sphere travels more than ``SUBSTEP_TRAVEL`` radii per substep. A spring
+with that k stops a fast body before its spheres pass a wall's first sample layer, which a
+fixed k cannot at every speed (the stopping depth grows with v sqrt(M / k)).
+
+Spawning: a dynamic body placed into static geometry is moved out the shortest way, or refused
+with a ValueError (:mod:`.spawn`); a body placed overlapping other bodies is flagged
+"separating", with the bodies it overlaps, until its deepest body overlap is under
+``SEPARATED_OVERLAP`` radii. Their body-body pairs push apart no faster than
+``max_separation_speed`` (:mod:`..contact`), and after each substep a separating body's speed
+is bounded by max(cap, its free-flight speed) (angular: cap / bound radius), so the overlap's
+spring energy never becomes kinetic energy beyond the cap (this resolution does not conserve
+momentum; it only removes the overlap).
+
+Sleeping (``sleep_time`` > 0, :mod:`.sleep`): bodies in contact form islands; an island whose
+every member has stayed slower than ``sleep_speed`` while touching static geometry or other
+bodies for ``sleep_time`` seconds is frozen (velocities zeroed) until the fluid or an awake
+body's box touches one of its members; the whole island then wakes with zero velocity.
 
 Tables: dynamic spheres (cell = largest sphere diameter), dynamic fluid samples (cell = h),
 static contact points (model wall samples, radius dx/2, and static bodies' spheres; cell = h,
@@ -30,16 +48,23 @@ import numpy as np
 import warp as wp
 
 from ..boundary import BoundarySet, wall_contact_gains
-from ..broadphase import FLAG_BODY, FLAG_STATIC, BroadPhase, FluidOccupancy
-from ..contact import compute_sphere_contacts
+from ..broadphase import FLAG_BODY, FLAG_STATIC, BroadPhase, FluidOccupancy, body_pairs
+from ..contact import FRICTION_SLOTS, compute_sphere_contacts, count_body_overlaps, reduce_body_overlaps
 from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
 from ..hashing import SpatialHash
-from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, initial_state,
-                     integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np, update_points)
+from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
+                     initial_state, integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np, update_points)
+from .sleep import islands_to_sleep, wake_islands
+from .spawn import StaticClearance, overlapping_bodies
 from .spec import BodySpec
 
 STATIC_BOX_CELLS = 2.0  # static AABBs: contact points grouped in cubes of this many kernel radii
 MIN_SPEED_LIMIT = 1000.0  # [m/s] a body faster than max(this, model.max_speed) counts as diverged
+IMPACT_OVERLAP = 0.25  # an impact at the body's current speed stops within this [sphere radii]
+SUBSTEP_TRAVEL = 0.25  # no sphere of a touching body moves more than this per contact substep [radii]
+STIFFNESS_HOLD = 4.0  # a raised contact k lasts at least this many face contact times pi sqrt(M_face / k)
+SPAWN_OVERLAP = 0.05  # static overlap at spawn [radii] beyond which a body is moved out
+SEPARATED_OVERLAP = 0.05  # a "separating" body is apart once its deepest body overlap is below this [radii]
 
 
 class _Buffers:
@@ -80,6 +105,9 @@ class RigidSolver:
         self.fluid_omega2 = k_unit  # 'dem' coupling stiffness per unit reduced mass [1/s^2]
         self.records: dict = {}  # name -> (spec, BodyShape), insertion order (static and dynamic)
         self._fresh: set = set()  # dynamic names whose state comes from their spec at the next pack
+        self._spawn_shifts: dict = {}  # name -> (3,) [m] move out of static geometry at the next pack
+        self._island_count = 0  # sleeping islands labelled so far (labels stay unique over repacks)
+        self._pairs = np.zeros((0, 2), np.int64)
         self.arrays = BodyArrays([], [], [], [])
         self._dirty = False
         self._static_dirty = True
@@ -91,6 +119,7 @@ class RigidSolver:
             self.sample_hash = SpatialHash(model.h, self.device)
             self.static_hash = SpatialHash(model.h, self.device)
         self.fluid_boundary = BoundarySet.from_model(model)
+        self._reset_friction_history(0)
         self._cpu_bad = 0
         self.dt = 1.0
         self.carve_pending: list = []  # bodies added since the last frame: fluid inside them is removed
@@ -108,8 +137,12 @@ class RigidSolver:
         radius = spec.sphere_radius if spec.sphere_radius is not None else self.default_radius
         with_samples = spec.static or self.config.coupling == "boundary"
         shape = body_shape(spec, radius, self.config.spacing, self.model.h, self.max_spheres_per_body, with_samples)
+        shift = None if spec.static else self._spawn_shift(spec, shape)
         old = self.records.get(spec.name)
         self.records[spec.name] = (spec, shape)
+        self._spawn_shifts.pop(spec.name, None)
+        if shift is not None and shift.any():
+            self._spawn_shifts[spec.name] = shift
         if spec.static or (old is not None and old[0].static):
             self._static_dirty = True
         if not spec.static:
@@ -122,6 +155,7 @@ class RigidSolver:
         if rec is None:
             return False
         self._fresh.discard(name)
+        self._spawn_shifts.pop(name, None)
         self._dirty = True
         self._static_dirty |= rec[0].static
         return True
@@ -145,22 +179,74 @@ class RigidSolver:
             specs.append(spec)
             shapes.append(shape)
             if name in self._fresh or name not in old.index:
-                states.append(initial_state(spec, shape))
+                x, q, v, w = initial_state(spec, shape)
+                states.append((x + self._spawn_shifts.pop(name, 0.0), q, v, w))
             else:
                 states.append(old.state_of(name))
         arrays = BodyArrays(names, specs, shapes, states)
+        fresh = np.zeros(len(names), dtype=bool)
         for k, name in enumerate(names):
             if name in old.index and name not in self._fresh:
                 j = old.index[name]
-                arrays.rest_time[k], arrays.asleep[k] = old.rest_time[j], old.asleep[j]
+                for field in BodyArrays.BOOKKEEPING:
+                    getattr(arrays, field)[k] = getattr(old, field)[j]
+            else:
+                fresh[k] = True
         self.arrays = arrays
+        self._flag_spawn_overlaps(fresh)
         self._fresh.clear()
         self._dirty = False
+        self._reset_friction_history(int(arrays.sphere_count.sum()))
         radii = list(arrays.radius) + [self.default_radius]
         self.rigid_hash = SpatialHash(2.0 * float(max(radii)), self.device)
         if self._static_dirty:
             self._rebuild_static()
         return arrays
+
+    def _spawn_shift(self, spec: BodySpec, shape) -> np.ndarray:
+        """Shift [m] that moves a new dynamic body out of static geometry (zeros if it is clear).
+
+        Raises ValueError when no position within two body sizes of the spawn point is clear."""
+        if self._static_dirty:
+            self._rebuild_static()
+        radius = shape.spheres.radius
+        x, q, _, _ = initial_state(spec, shape)
+        centers = x + rotate_np(np.repeat(q[None], shape.spheres.sphere_count, 0), np.asarray(shape.spheres.centers))
+        clearance = StaticClearance(self.static_hash, self.static_x, self.static_r, self.static_reach, self.device)
+        normals = [s.params["normal"] for s in self.model.statics if s.kind == "plane"]
+        max_shift = 2.0 * shape.bound_radius + 2.0 * self.model.h
+        shift = clearance.push_out(centers, radius, SPAWN_OVERLAP * radius, max_shift, normals)
+        if shift is None:
+            depth = clearance.depth(centers, radius, np.zeros((1, 3)))[0]
+            raise ValueError(f"add_body {spec.name!r}: spawned inside static geometry (its spheres overlap it "
+                             f"by up to {depth:.3g} m) and no position within {max_shift:.3g} m of "
+                             f"{list(spec.position)} is clear; move the body out of the walls")
+        return shift
+
+    def _flag_spawn_overlaps(self, fresh: np.ndarray) -> None:
+        """Flag new bodies that overlap another body, and those bodies, as "separating"."""
+        a = self.arrays
+        if not fresh.any() or a.n < 2:
+            return
+        lo, hi = a.world_boxes()
+        pairs = body_pairs(lo, hi)
+        pairs = pairs[fresh[pairs[:, 0]] | fresh[pairs[:, 1]]]
+        if len(pairs) == 0:
+            return
+        q = np.repeat(a.q, a.sphere_count, axis=0)
+        world = np.repeat(a.x, a.sphere_count, axis=0) + rotate_np(q, a.sphere_local)
+        centers = np.split(world, np.cumsum(a.sphere_count)[:-1])
+        hit = overlapping_bodies(centers, a.radius, lo, hi, pairs, SEPARATED_OVERLAP * a.radius.min())
+        a.separating |= hit
+
+    def _reset_friction_history(self, sphere_count: int) -> None:
+        """Empty tangential spring slots for ``sphere_count`` dynamic spheres (indices changed)."""
+        with wp.ScopedDevice(self.device):
+            slots = max(sphere_count, 1) * FRICTION_SLOTS
+            self.slot_key = wp.zeros(slots, dtype=int)
+            self.slot_stamp = wp.full(slots, -2, dtype=int)  # older than any "previous substep"
+            self.slot_stretch = wp.zeros(slots, dtype=wp.vec3)
+        self.contact_step = 0
 
     def _rebuild_static(self) -> None:
         m = self.model
@@ -287,11 +373,12 @@ class RigidSolver:
             occupancy = FluidOccupancy.from_positions(fluid_positions, 2.0 * self.model.h, padding=pad)
         res = self.broad.run(box_lo - margin, box_hi + margin, occupancy, self.static_lo, self.static_hi,
                              a.sphere_count, awake=~a.asleep)
+        woken = wake_islands(a.asleep, a.island, res.flags != 0)
+        if woken.any():  # again with the woken islands awake, so their static contacts count
+            a.asleep[woken], a.rest_time[woken], a.island[woken] = False, 0.0, -1
+            res = self.broad.run(box_lo - margin, box_hi + margin, occupancy, self.static_lo, self.static_hi,
+                                 a.sphere_count, awake=~a.asleep)
         flags = res.flags
-        woken = a.asleep & (flags != 0)
-        if woken.any():
-            a.asleep[woken] = False
-            a.rest_time[woken] = 0.0
         awake = ~a.asleep
         if all_active or cfg.broad_phase == "gpu_all":
             active = np.flatnonzero(awake)
@@ -299,21 +386,58 @@ class RigidSolver:
             active = np.flatnonzero(flags != 0)
         free = np.flatnonzero(awake & (flags == 0)) if not (all_active or cfg.broad_phase == "gpu_all") \
             else np.zeros(0, np.int64)
-        self._flags = flags
+        self._flags, self._pairs = flags, res.pairs
         touching = np.flatnonzero(awake & ((flags & (FLAG_BODY | FLAG_STATIC)) != 0))
-        contact_dt = math.inf
-        if len(touching):
-            m_eff = 0.5 * float(a.sphere_mass[touching].min())
-            e = float(a.restitution[touching].min())
-            zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
-            omega_d = math.sqrt(cfg.contact_stiffness / m_eff) * math.sqrt(max(1.0 - zeta * zeta, 1e-6))
-            contact_dt = math.pi / omega_d / cfg.contact_steps
+        self.contact_stiffness(frame_dt)
+        contact_dt = self._contact_dt(touching, frame_dt)
         bp_ms = 1e3 * (time.perf_counter() - t0)
         self._set_active(active, free)
         self.info.update(active_bodies=len(active), cpu_bodies=len(free), sleeping_bodies=int(a.asleep.sum()),
                          broad_phase_ms=bp_ms, active_spheres=self.sphere_total,
                          active_samples=self.sample_total, contact_dt=contact_dt)
         return contact_dt
+
+    def point_speed_bound(self, frame_dt: float) -> np.ndarray:
+        """(n,) fastest any sphere of each body may move during a window of ``frame_dt`` [m/s]:
+        |v| + |w| * bound radius + |g| frame_dt."""
+        a = self.arrays
+        g = float(np.linalg.norm(self.gravity))
+        return np.sqrt((a.v * a.v).sum(axis=1)) + np.sqrt((a.w * a.w).sum(axis=1)) * a.bound_radius + g * frame_dt
+
+    def contact_stiffness(self, frame_dt: float) -> np.ndarray:
+        """(n,) spring k [N/m] of each body's contacts for the next window of ``frame_dt`` [s].
+
+        ``contact_stiffness``, raised so that the body's fastest sphere, stopped by the springs
+        of one face (N^(2/3) of its N spheres carrying M / N^(2/3) each), overlaps by at most
+        ``IMPACT_OVERLAP`` radii: k >= (M / N^(2/3)) (v / (IMPACT_OVERLAP r))^2. Restitution does
+        not change with k; the contact time does (t_c ~ 1/sqrt(k)). A raised k is held for
+        ``STIFFNESS_HOLD`` face contact times, so it does not drop in mid-impact (a body is slow
+        at its deepest overlap) and lose the stored spring energy."""
+        a = self.arrays
+        face_mass = a.mass / np.maximum(a.sphere_count, 1) ** (2.0 / 3.0)
+        stop = self.point_speed_bound(frame_dt) / (IMPACT_OVERLAP * a.radius)
+        need = np.maximum(self.config.contact_stiffness, face_mass * stop * stop)
+        a.stiffness_hold = np.maximum(a.stiffness_hold - frame_dt, 0.0)
+        held = (a.stiffness_hold > 0.0) & (a.stiffness > need)
+        raised = need > np.where(held, a.stiffness, self.config.contact_stiffness)
+        a.stiffness = np.where(held, a.stiffness, need)
+        a.stiffness_hold[raised] = STIFFNESS_HOLD * math.pi * np.sqrt(face_mass[raised] / need[raised])
+        return a.stiffness
+
+    def _contact_dt(self, touching: np.ndarray, frame_dt: float) -> float:
+        """Contact substep limit [s] for the touching bodies (inf if none): t_c / contact_steps of
+        the stiffest k with the lightest sphere pair, and at most ``SUBSTEP_TRAVEL`` radii of travel."""
+        if len(touching) == 0:
+            return math.inf
+        a, cfg = self.arrays, self.config
+        m_eff = 0.5 * float(a.sphere_mass[touching].min())
+        e = float(a.restitution[touching].min())
+        zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+        k = float(a.stiffness[touching].max())
+        omega_d = math.sqrt(k / m_eff) * math.sqrt(max(1.0 - zeta * zeta, 1e-6))
+        speed = float(self.point_speed_bound(frame_dt)[touching].max())
+        travel = SUBSTEP_TRAVEL * float(a.radius[touching].min()) / max(speed, 1e-12)
+        return min(math.pi / omega_d / cfg.contact_steps, travel)
 
     def _set_active(self, active: np.ndarray, free: np.ndarray) -> None:
         """Upload the compacted active bodies, their spheres and samples."""
@@ -339,6 +463,14 @@ class RigidSolver:
         self.b_sphere_mass = buf.put("b_sphere_mass", a.sphere_mass[active].astype(np.float32), float)
         self.b_restitution = buf.put("b_restitution", a.restitution[active].astype(np.float32), float)
         self.b_friction = buf.put("b_friction", a.friction[active].astype(np.float32), float)
+        self.b_stiffness = buf.put("b_stiffness", a.stiffness[active].astype(np.float32), float)
+        self.b_point_mass = buf.put("b_point_mass", a.point_mass[active].astype(np.float32), float)
+        self.any_separating = bool(a.separating[active].any())
+        self.b_separating = buf.put("b_separating", a.separating[active].astype(i32), int)
+        self.b_overlap_pairs = buf.get("b_overlap_pairs", k, int)
+        self.b_spin_cap = buf.put("b_spin_cap", self.config.max_separation_speed / a.bound_radius[active], wp.float64)
+        self.bv_start, self.bw_start = buf.get("bv_start", k, wp.vec3d), buf.get("bw_start", k, wp.vec3d)
+        self.b_overlap_depth = buf.get("b_overlap_depth", k, float)
         self.b_sphere_start = buf.put("b_sphere_start", (np.cumsum(s_count) - s_count).astype(i32), int)
         self.b_sphere_count = buf.put("b_sphere_count", s_count.astype(i32), int)
         self.b_sample_start = buf.put("b_sample_start", (np.cumsum(b_count) - b_count).astype(i32), int)
@@ -348,10 +480,13 @@ class RigidSolver:
         S, B = self.sphere_total, self.sample_total
         self.s_body = buf.put("s_body", np.repeat(np.arange(k), s_count).astype(i32), int)
         self.s_local = buf.put("s_local", a.sphere_local[s_idx], wp.vec3d)
+        self.s_global = buf.put("s_global", s_idx.astype(i32), int)
         self.sx, self.sv, self.sw = (buf.get(n, S, wp.vec3) for n in ("sx", "sv", "sw"))
         self.s_lever = buf.get("s_lever", S, wp.vec3d)
         self.s_force = buf.get("s_force", S, wp.vec3d)
         self.s_torque = buf.get("s_torque", S, wp.vec3d)
+        self.s_overlap_pairs = buf.get("s_overlap_pairs", S, int)
+        self.s_overlap_depth = buf.get("s_overlap_depth", S, float)
         self.p_body = buf.put("p_body", np.repeat(np.arange(k), b_count).astype(i32), int)
         self.p_local = buf.put("p_local", a.sample_local[b_idx], wp.vec3d)
         self.px, self.pv, self.pw = (buf.get(n, B, wp.vec3) for n in ("px", "pv", "pw"))
@@ -411,13 +546,17 @@ class RigidSolver:
             fx = state.x if dem_fluid else self.sx
             fv = state.v if dem_fluid else self.sv
             has_static = 1 if self.static_x.shape[0] else 0
+            if self.any_separating:
+                self._count_overlaps()
             wp.launch(compute_sphere_contacts, self.sphere_total,
                       [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_sphere_mass,
-                       self.b_restitution, self.b_friction, self.rigid_reach, cfg.contact_stiffness,
-                       cfg.max_separation_speed, 1.0 / dt,
+                       self.b_restitution, self.b_friction, self.b_stiffness, self.b_point_mass, self.b_separating,
+                       self.b_overlap_pairs, self.rigid_reach, cfg.max_separation_speed, 1.0 / dt,
                        self.static_hash.id if has_static else self.rigid_hash.id, self.static_x, self.static_r,
                        has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing, m.particle_mass,
-                       self.fluid_omega2, self.s_force, self.s_torque], device=d)
+                       self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp, self.slot_stretch,
+                       self.contact_step, self.s_force, self.s_torque], device=d)
+            self.contact_step += 1
         if self.sample_total:
             if has_fluid:
                 wp.launch(compute_sample_forces, self.sample_total,
@@ -430,10 +569,27 @@ class RigidSolver:
                   [self.b_sphere_start, self.b_sphere_count, self.s_force, self.s_torque, self.s_lever,
                    self.b_sample_start, self.b_sample_count, self.p_force, self.p_lever, self.b_force, self.b_torque],
                   device=d)
+        if self.any_separating:
+            wp.copy(self.bv_start, self.bv)
+            wp.copy(self.bw_start, self.bw)
         wp.launch(integrate_bodies, self.body_count,
                   [self.bx, self.bq, self.bv, self.bw, self.b_force, self.b_torque, self.b_inv_mass, self.b_inertia,
                    self.b_inv_inertia, wp.vec3d(*self.gravity), wp.float64(dt), self.integrator,
                    wp.float64(self.speed_limit), self.bad_count], device=d)
+        if self.any_separating:
+            wp.launch(cap_separating_bodies, self.body_count,
+                      [self.bv, self.bw, self.bv_start, self.bw_start, self.b_separating, self.b_spin_cap,
+                       wp.float64(cfg.max_separation_speed), wp.vec3d(*self.gravity), wp.float64(dt)], device=d)
+
+    def _count_overlaps(self) -> None:
+        """Overlapping sphere pairs with other bodies, and the deepest overlap, per active body."""
+        d = self.device
+        wp.launch(count_body_overlaps, self.sphere_total,
+                  [self.rigid_hash.id, self.sx, self.s_body, self.b_radius, self.rigid_reach,
+                   self.s_overlap_pairs, self.s_overlap_depth], device=d)
+        wp.launch(reduce_body_overlaps, self.body_count,
+                  [self.b_sphere_start, self.b_sphere_count, self.s_overlap_pairs, self.s_overlap_depth,
+                   self.b_overlap_pairs, self.b_overlap_depth], device=d)
 
     # -- CPU free flight and end of frame -------------------------------------------------------
     def integrate_free(self, substeps: int, dt: float) -> None:
@@ -464,8 +620,22 @@ class RigidSolver:
             a.v[ids] = self.bv.numpy()
             a.w[ids] = self.bw.numpy()
         if bad == 0:
+            self._update_separating()
             self._update_sleep(frame_dt)
         return bad
+
+    def _update_separating(self) -> None:
+        """Clear the "separating" flag of bodies whose deepest body overlap fell below
+        ``SEPARATED_OVERLAP`` radii (from the window's last substep); free bodies touch nothing."""
+        a = self.arrays
+        if not a.separating.any():
+            return
+        apart = np.ones(a.n, dtype=bool)
+        apart[a.asleep] = False
+        if self.any_separating and self.body_count:
+            ids = self._active
+            apart[ids] = self.b_overlap_depth.numpy() < SEPARATED_OVERLAP * a.radius[ids]
+        a.separating &= ~apart
 
     def _update_sleep(self, frame_dt: float) -> None:
         cfg, a = self.config, self.arrays
@@ -477,8 +647,11 @@ class RigidSolver:
         resting = ~a.asleep & touching & (speed < cfg.sleep_speed) & (spin < cfg.sleep_speed) \
             & ((self._flags & 1) == 0)  # never in the fluid
         a.rest_time[:] = np.where(resting, a.rest_time + frame_dt, 0.0)
-        fall = resting & (a.rest_time >= cfg.sleep_time)
+        fall, labels = islands_to_sleep(a.rest_time, ~a.asleep, self._pairs, cfg.sleep_time)
         if fall.any():
+            roots, unique_label = np.unique(labels[fall], return_inverse=True)
+            a.island[fall] = self._island_count + unique_label.ravel()
+            self._island_count += len(roots)
             a.asleep[fall] = True
             a.v[fall] = 0.0
             a.w[fall] = 0.0
