@@ -8,7 +8,7 @@ from hetfluid_ros.sim.config import SolverConfig
 from hetfluid_ros.sim.model import ModelBuilder
 from hetfluid_ros.sim.rigid.spec import BodySpec
 from hetfluid_ros.sim.scenes import load_scene
-from hetfluid_ros.sim.world import World
+from hetfluid_ros.sim.world import SimulationDiverged, World
 
 
 def mechanical_energy(world: World) -> float:
@@ -66,3 +66,47 @@ def test_retry_in_a_carving_frame_keeps_the_fluid(monkeypatch):
     # nothing collapsed to the origin: every particle is still inside the tank's fluid region
     assert (np.linalg.norm(x, axis=1) > 0.005).all()
     assert x[:, 2].min() > 0.0 and x[:, :2].min() > 0.0 and x[:, :2].max() < 0.3
+
+
+def test_free_fall_and_a_fast_throw_are_not_runaways():
+    """Fast but physical flows: a 4 cm slab dropped 2 m, a block thrown at 20 m/s (both failed
+    at the old limit, the sound speed of the fluid's own height)."""
+    b = ModelBuilder(SolverConfig(spacing=0.02, viscosity=0.1))
+    b.add_tank((0, 0, 0), (0.2, 0.2, 0.3))
+    b.add_fluid_box((0.0, 0.0, 2.0), (0.2, 0.2, 2.04))
+    b.add_fluid_box((3.0, 0.0, 0.5), (3.1, 0.1, 0.6), velocity=(20.0, 0.0, 0.0))
+    world = World(b.finalize("cpu"))
+    assert world.sound_speed >= 20.0 / world.model.config.max_mach  # chosen for the throw
+    while world.time < 0.7:  # the slab has hit the floor (free fall takes 0.63 s)
+        stats = world.step_frame()
+        assert stats.retries == 0
+    x = world.positions()
+    slab = x[:, 0] < 1.0
+    assert x[slab, 2].min() > 0.0  # landed (and splashed), none through the floor
+    assert x[slab, 2].mean() < 0.3
+
+
+def test_a_real_blow_up_fails_fast_and_names_the_particles(monkeypatch):
+    b = ModelBuilder(SolverConfig(spacing=0.02, viscosity=0.1))
+    b.add_tank((0, 0, 0), (0.2, 0.2, 0.3))
+    b.add_fluid_box((0, 0, 0), (0.2, 0.2, 0.1))
+    world = World(b.finalize("cpu"))
+    real = world.solver.integrate
+    ran = []
+
+    def blowing_up(state, dt):  # particle 7 gains 1e4 m/s every substep, at every dt
+        real(state, dt)
+        v = state.v.numpy()
+        v[7] = (0.0, 0.0, 1e4)
+        state.v.assign(v)
+        ran.append(dt)
+
+    world.step_frame()
+    normal = world.last_frame_info()["substeps"]
+    monkeypatch.setattr(world.solver, "integrate", blowing_up)
+    with pytest.raises(SimulationDiverged) as err:
+        world.step_frame()
+    msg = str(err.value)
+    assert "1 fluid particles" in msg and "around" in msg and "cfl" in msg
+    # 4 cuts, each retry stopped at its first check: far less work than 1+2+4+8+16 full frames
+    assert len(ran) <= normal + 4 * World.retry_check_every

@@ -59,10 +59,13 @@ def test_isolated_fast_particle_flies_ballistically_without_divergence():
     b = ModelBuilder(SolverConfig(spacing=0.02, viscosity=0.5))
     b.add_fluid_box((0, 0, 0), (0.1, 0.1, 0.06))
     b.add_tank((0, 0, 0), (0.1, 0.1, 0.2))
-    b.add_fluid_box((5.0, 5.0, 0.3), (5.02, 5.02, 0.32), velocity=(0.0, 0.0, -60.0))  # one lone particle
+    b.add_fluid_box((5.0, 5.0, 0.3), (5.02, 5.02, 0.32))  # one lone particle
     world = World(b.finalize("cpu"))
-    assert world.model.max_speed < 60.0
     lone = int(np.argmax(world.positions()[:, 0]))
+    v = world.velocities()
+    v[lone] = (0.0, 0.0, -60.0)  # a splash drop, faster than sound: it must not set dt
+    world.state.v.assign(v)
+    assert world.sound_speed < 60.0
     z0 = float(world.positions()[lone, 2])
     for _ in range(3):
         stats = world.step_frame()

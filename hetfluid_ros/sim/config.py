@@ -13,6 +13,13 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 
+# automatic runaway limit: this many times the larger of the sound speed and the fastest speed at
+# a frame's start; no physical flow gains that much within one frame, a blow-up does within a few substeps
+RUNAWAY_FACTOR = 4.0
+# splash jets reach about twice the impact speed: faster than this times the expected speed is no flow
+JET_FACTOR = 2.0
+
+
 class ConfigError(ValueError):
     """A user-supplied parameter is unknown, of the wrong type, or out of range."""
 
@@ -33,10 +40,14 @@ class SolverConfig:
     rest_density: float = _param(1000.0, "fluid rest density rho0", "kg/m^3", 1.0, 1e5)
     eos: str = _param("tait", "equation of state: 'tait' (weakly compressible) or 'mueller' p = k(rho-rho0)",
                       choices=("tait", "mueller"))
-    sound_speed: float = _param(0.0, "Tait sound speed c0; the solver uses max(this, sound_speed_factor*sqrt(g*H))",
-                                "m/s", 0.0, 1e4)
+    sound_speed: float = _param(0.0, "Tait sound speed c0; the solver uses the largest of this, "
+                                "sound_speed_factor*sqrt(g*H) and v_expected/max_mach", "m/s", 0.0, 1e4)
     sound_speed_factor: float = _param(10.0, "c0 >= factor*sqrt(g*H), H = fluid height (>= 10 keeps density error ~1%)",
                                        "", 10.0, 1e3)
+    max_mach: float = _param(0.2, "Tait: the sound speed is at least v/max_mach for the fastest expected speed v "
+                             "(initial speeds plus free fall over the scene's height), and a frame whose flow "
+                             "is faster raises it; weak compressibility needs Mach <~ 0.2 (density error "
+                             "~ Mach^2)", "", 0.01, 1.0)
     tait_gamma: float = _param(7.0, "Tait exponent gamma", "", 1.0, 10.0)
     mueller_stiffness: float = _param(3.0, "k of the Mueller EOS p = k(rho-rho0) (a squared sound speed)",
                                       "m^2/s^2", 1e-3, 1e8)
@@ -48,8 +59,10 @@ class SolverConfig:
     cfl: float = _param(0.4, "CFL number: dt <= cfl*h/(c + v_max)", "", 0.01, 1.0)
     max_dt: float = _param(2e-3, "largest substep", "s", 1e-7, 1.0)
     frame_dt: float = _param(1.0 / 60.0, "output frame period (substeps per frame follow from dt)", "s", 1e-5, 1.0)
-    max_speed: float = _param(0.0, "runaway speed that triggers a dt cut and retry; 0 = the sound speed c0",
-                              "m/s", 0.0, 1e5)
+    max_speed: float = _param(0.0, "runaway speed that triggers a dt cut and retry; 0 = automatic: "
+                              f"{RUNAWAY_FACTOR:g}x the larger of the scene's sound speed and {JET_FACTOR:g}x the "
+                              "fastest expected speed (initial speeds plus free fall, bodies' speeds), which "
+                              "free fall and splash jets never reach", "m/s", 0.0, 1e5)
     gravity: tuple = _param((0.0, 0.0, -9.81), "gravity vector", "m/s^2")
     # -- rigid bodies ------------------------------------------------------------------------
     rigid_sphere_radius: float = _param(0.0, "default discretisation sphere radius of bodies; 0 = spacing/2",
@@ -105,7 +118,7 @@ def _coerce(f: dataclasses.Field, value: Any, label: str):
     if isinstance(default, tuple):
         try:
             vec = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ConfigError(f"{label}: expected a list of {len(default)} numbers, got {value!r}") from None
         if len(vec) != len(default) or not all(math.isfinite(v) for v in vec):
             raise ConfigError(f"{label}: expected {len(default)} finite numbers, got {value!r}")
@@ -116,7 +129,10 @@ def _coerce(f: dataclasses.Field, value: Any, label: str):
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{label}: expected a number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond the float range (YAML and JSON allow them)
+        raise ConfigError(f"{label}: must be finite, got an integer of {len(str(abs(value)))} digits") from None
     if not math.isfinite(value):
         raise ConfigError(f"{label}: must be finite, got {value!r}")
     low, high = meta["min"], meta["max"]

@@ -8,12 +8,13 @@ over neighbours (no float atomics), so a run repeats bit-for-bit on one device.
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from .boundary import WALL_CONTACT_RANGE, BoundarySet, boundary_pair_force, wall_contact_gains
 from .hashing import SpatialHash
 from .kernels import SPIKY_FACTOR, poly6_grad, poly6_laplacian, spiky, spiky_grad, viscosity_laplacian
-from .model import EOS_TAIT, Model
+from .model import EOS_TAIT, Model, tait_stiffness
 from .state import State
 
 INTEGRATOR_SYMPLECTIC = 0
@@ -108,8 +109,9 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
 def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3),
                         rho: wp.array(dtype=float), isolated_density: float,
                         dt: float, integrator: int, speed_limit: float,
-                        max_speed: wp.array(dtype=float), max_accel: wp.array(dtype=float),
-                        bad_count: wp.array(dtype=int)):
+                        max_speed: wp.array(dtype=float), max_speed_all: wp.array(dtype=float),
+                        max_accel: wp.array(dtype=float), bad_count: wp.array(dtype=int),
+                        runaway: wp.array(dtype=int)):
     i = wp.tid()
     ai = a[i]
     v_old = v[i]
@@ -122,39 +124,65 @@ def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), 
     speed = wp.length(v_new)
     accel = wp.length(ai)
     finite = wp.isfinite(speed) and wp.isfinite(x[i][0] + x[i][1] + x[i][2])
+    # max is order-independent, so these atomics keep runs reproducible
+    if finite:
+        wp.atomic_max(max_speed_all, 0, speed)
     # a particle with nothing in its kernel (a splash drop in free fall) moves ballistically and
-    # exactly: its speed neither limits dt nor counts as a runaway; non-finite values always count
+    # exactly: its speed does not limit dt (it still counts against the runaway limit, which
+    # free fall never reaches)
     if rho[i] > isolated_density or not finite:
-        # max is order-independent, so these atomics keep runs reproducible
         wp.atomic_max(max_speed, 0, speed)
         wp.atomic_max(max_accel, 0, accel)
-        if not finite or speed > speed_limit:
-            wp.atomic_add(bad_count, 0, 1)
+    if not finite or speed > speed_limit:
+        runaway[i] = 1
+        wp.atomic_add(bad_count, 0, 1)
 
 
 class FluidSolver:
-    """Weakly compressible SPH substep on one model (Tait or Müller EOS)."""
+    """Weakly compressible SPH substep on one model (Tait or Müller EOS).
+
+    Monitors, per frame (:meth:`reset_monitors`): ``max_speed`` and ``max_accel`` over particles
+    with neighbours (the CFL limits), ``max_speed_all`` over every finite particle, ``bad_count``
+    (particle-substeps non-finite or above the speed limit) and ``runaway`` (per particle: 1 if it
+    ever was, so a failure can name the particles and where they are).
+    """
 
     def __init__(self, model: Model):
         self.model = model
         self.fluid_hash = SpatialHash(model.h, model.device)
         cfg = model.config
         self.integrator = INTEGRATOR_SYMPLECTIC if cfg.integrator == "symplectic_euler" else INTEGRATOR_EXPLICIT
-        self.stiffness = model.tait_stiffness if model.eos == EOS_TAIT else cfg.mueller_stiffness
         self.contact_range = WALL_CONTACT_RANGE * cfg.spacing
-        self.contact_k, self.contact_c = wall_contact_gains(model.sound_speed, model.h)
+        self.set_sound_speed(model.sound_speed)
+        self.speed_limit = float("inf")  # [m/s] set per frame by the World
         # the density of a particle alone (its own kernel only), with a margin for float rounding
         self.isolated_density = 1.001 * model.density_scale * model.particle_mass * SPIKY_FACTOR / model.h**3
         self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
         with wp.ScopedDevice(model.device):
             self.max_speed = wp.zeros(1, dtype=float)
+            self.max_speed_all = wp.zeros(1, dtype=float)
             self.max_accel = wp.zeros(1, dtype=float)
             self.bad_count = wp.zeros(1, dtype=int)
+            self.runaway = wp.zeros(0, dtype=int)
+
+    def set_sound_speed(self, sound_speed: float) -> None:
+        """Use sound speed c [m/s]: the Tait stiffness and the wall contact gains follow it (the
+        Müller EOS keeps the user's k)."""
+        m = self.model
+        self.sound_speed = float(sound_speed)
+        self.stiffness = tait_stiffness(m.config, self.sound_speed) if m.eos == EOS_TAIT else m.config.mueller_stiffness
+        self.contact_k, self.contact_c = wall_contact_gains(self.sound_speed, m.h)
 
     def reset_monitors(self) -> None:
         self.max_speed.zero_()
+        self.max_speed_all.zero_()
         self.max_accel.zero_()
         self.bad_count.zero_()
+        self.runaway.zero_()
+
+    def runaway_particles(self) -> np.ndarray:
+        """Indices of the particles flagged non-finite or too fast since :meth:`reset_monitors`."""
+        return np.flatnonzero(self.runaway.numpy())
 
     def evaluate(self, state: State, hooks=None) -> None:
         """Hash, density, pressure and accelerations for the current positions.
@@ -190,9 +218,11 @@ class FluidSolver:
         n = state.count
         if n == 0:
             return
+        if self.runaway.shape[0] != n:
+            self.runaway = wp.zeros(n, dtype=int, device=self.model.device)
         wp.launch(integrate_particles, n, [state.x, state.v, state.a, state.rho, self.isolated_density, dt,
-                                           self.integrator, self.model.max_speed,
-                                           self.max_speed, self.max_accel, self.bad_count],
+                                           self.integrator, self.speed_limit, self.max_speed, self.max_speed_all,
+                                           self.max_accel, self.bad_count, self.runaway],
                   device=self.model.device)
 
     def substep(self, state: State, dt: float) -> None:

@@ -147,19 +147,26 @@ class Model:
         self.initial_fluid_positions = fluid
         self.initial_fluid_velocities = vel
         self.fluid_height = float(fluid[:, 2].max() - fluid[:, 2].min() + cfg.spacing) if len(fluid) else 0.0
+        pts = np.concatenate(builder._static_points) if builder._static_points else np.zeros((0, 3))
 
         # weak or zero gravity still needs a stiff EOS: scale by at least standard gravity
         g = max(float(np.linalg.norm(cfg.gravity)), STANDARD_GRAVITY)
-        self.sound_speed = max(cfg.sound_speed, cfg.sound_speed_factor * math.sqrt(g * max(self.fluid_height, cfg.spacing)))
+        self.lowest_point = float(min(fluid[:, 2].min(initial=np.inf), pts[:, 2].min(initial=np.inf)))
+        self.expected_speed = max([expected_speed(fluid, vel, self.lowest_point, cfg.gravity)] +
+                                  [expected_speed(np.array([b.position]), np.array([b.linear_velocity]),
+                                                  self.lowest_point, cfg.gravity) for b in builder.bodies])
         self.eos = EOS_TAIT if cfg.eos == "tait" else EOS_MUELLER
         if self.eos == EOS_MUELLER:
-            self.sound_speed = math.sqrt(cfg.mueller_stiffness)
-        self.tait_stiffness = cfg.rest_density * self.sound_speed**2 / cfg.tait_gamma  # B [Pa]
-        self.max_speed = cfg.max_speed or self.sound_speed
+            self.sound_speed = math.sqrt(cfg.mueller_stiffness)  # the user's k fixes it
+        else:
+            self.sound_speed = max(cfg.sound_speed,
+                                   cfg.sound_speed_factor * math.sqrt(g * max(self.fluid_height, cfg.spacing)),
+                                   self.expected_speed / cfg.max_mach)
+        self.tait_stiffness = tait_stiffness(cfg, self.sound_speed)
+        self.max_speed = cfg.max_speed  # fixed runaway limit [m/s]; 0 = automatic (World.runaway_speed)
 
         self.statics = list(builder.statics)
         self.initial_bodies = tuple(builder.bodies)
-        pts = np.concatenate(builder._static_points) if builder._static_points else np.zeros((0, 3))
         self.boundary_positions_host = pts
         self.boundary_count = len(pts)
         with wp.ScopedDevice(self.device):
@@ -186,6 +193,22 @@ class Model:
             if s.name == name:
                 return slice(s.first, s.first + s.count)
         raise KeyError(f"no static object named {name!r}")
+
+
+def tait_stiffness(cfg: SolverConfig, sound_speed: float) -> float:
+    """Tait B = rho0 c0^2 / gamma [Pa]."""
+    return cfg.rest_density * sound_speed**2 / cfg.tait_gamma
+
+
+def expected_speed(points: np.ndarray, velocities: np.ndarray, lowest_point: float, gravity) -> float:
+    """Fastest speed [m/s] that matter at ``points`` (n,3) with ``velocities`` (n,3) can reach
+    undriven: its fastest speed plus free fall from its top down to ``lowest_point`` [m] (the
+    lowest fluid or static point of the scene)."""
+    if len(points) == 0:
+        return 0.0
+    v0 = float(np.linalg.norm(velocities, axis=1).max())
+    drop = max(float(points[:, 2].max()) - lowest_point, 0.0) if np.isfinite(lowest_point) else 0.0
+    return v0 + math.sqrt(2.0 * float(np.linalg.norm(gravity)) * drop)
 
 
 def _vec3(value, label) -> np.ndarray:

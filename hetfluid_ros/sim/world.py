@@ -10,8 +10,10 @@ import numpy as np
 import warp as wp
 
 from .boundary import compute_boundary_forces
+from .budget import SPHERE_BYTES, Budget
 from .fluid import FluidSolver
-from .model import Model
+from .config import JET_FACTOR, RUNAWAY_FACTOR
+from .model import EOS_TAIT, Model, expected_speed
 from .rigid.solver import RigidSolver
 from .rigid.spec import BodySpec
 from .state import State
@@ -38,22 +40,34 @@ class World:
     The substep follows the CFL (sound speed plus flow speed), viscous and force limits,
     evaluated from the previous frame's maxima (one small device->host copy per frame), and the
     DEM contact limit ``dt <= t_c / contact_steps`` in frames where the broad phase finds a body
-    touching another body or static geometry. A frame that produces a non-finite value or a
-    runaway speed (fluid above ``model.max_speed``; a body non-finite or above 1000 m/s) is
-    rolled back and retried with half the time step; after ``max_retries`` cuts it raises
-    SimulationDiverged. Bodies are added and removed between frames (:meth:`add_body`).
+    touching another body or static geometry.
+
+    Tait EOS: a frame whose flow ran faster than ``max_mach`` times the sound speed raises the
+    sound speed for the next one (it relaxes back by 5% a frame, never below the scene's), so
+    fast flows stay weakly compressible instead of being mistaken for blow-ups.
+
+    A frame that produces a non-finite value or a runaway speed (above ``config.max_speed``, or
+    by default :meth:`runaway_speed`; a body non-finite or above 1000 m/s) is rolled back and retried
+    with half the time step, stopping early once a retry diverges again; after ``max_retries``
+    cuts it raises SimulationDiverged naming the particles, where they are, and what to change.
+    Bodies are added and removed between frames (:meth:`add_body`).
 
     Args:
         model: the finalized scene; its ``initial_bodies`` are added at construction.
         max_spheres_per_body: a body needing more spheres is refused by :meth:`add_body`.
         broad_phase: None (``config.broad_phase``), 'heterogeneous' | 'gpu_all', or a bool
             (True = 'heterogeneous').
+        budget: particle, body and memory limits that :meth:`add_fluid_box` and :meth:`add_body`
+            check before allocating (BudgetError, a ValueError); None = ``Budget()`` defaults.
     """
 
-    max_retries = 8
+    max_retries = 4  # dt/16: a frame that still diverges is a real instability
+    retry_check_every = 32  # substeps between divergence checks while retrying (abort early)
 
-    def __init__(self, model: Model, *, max_spheres_per_body: int = 20000, broad_phase=None):
+    def __init__(self, model: Model, *, max_spheres_per_body: int = 20000, broad_phase=None,
+                 budget: Budget | None = None):
         self.model = model
+        self.budget = budget or Budget()
         if broad_phase is not None:
             mode = broad_phase if isinstance(broad_phase, str) else ("heterogeneous" if broad_phase else "gpu_all")
             model.config.set("broad_phase", mode)
@@ -65,7 +79,10 @@ class World:
         self.frame = 0
         self.substeps_total = 0
         self.dt_scale = 1.0
-        self._last_speed = float(np.abs(model.initial_fluid_velocities).max(initial=0.0)) * math.sqrt(3)
+        self.sound_speed = model.sound_speed  # [m/s] current; a fast Tait flow raises it
+        self.expected_speed = model.expected_speed  # [m/s] undriven speed scale; edits raise it
+        self._last_speed = float(np.linalg.norm(model.initial_fluid_velocities, axis=1).max(initial=0.0))
+        self._last_speed_all = self._last_speed  # incl. particles with no neighbours [m/s]
         self._last_accel = float(np.linalg.norm(model.config.gravity))
         self._frame_info: dict = {}
         for spec in getattr(model, "initial_bodies", ()):
@@ -85,7 +102,7 @@ class World:
     # -- time step ----------------------------------------------------------------------------
     def stable_dt(self) -> float:
         m, cfg = self.model, self.model.config
-        dt = cfg.cfl * m.h / (m.sound_speed + self._last_speed)
+        dt = cfg.cfl * m.h / (self.sound_speed + self._last_speed)
         dt = min(dt, 0.25 * math.sqrt(m.h / max(self._last_accel, 1e-9)))
         if cfg.viscosity > 0:
             dt = min(dt, 0.125 * m.h * m.h * m.rest_density / cfg.viscosity)
@@ -100,26 +117,25 @@ class World:
         # body edits first: carving fluid out of a new body replaces the state (and reallocates
         # the snapshot), so the snapshot a retry restores must be taken after it
         self._sync_boundary()
+        self._adapt_sound_speed()
+        self.solver.speed_limit = self.runaway_speed()
         while True:
             self._snapshot.copy_from(self.state)
             body_snapshot = rigid.snapshot()
             self.solver.reset_monitors()
-            substeps, dt, bad_bodies, info = self._advance(frame_dt)
+            substeps, dt, bad_bodies, info = self._advance(frame_dt, check=retries > 0)
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0
             if bad == 0 and bad_bodies == 0:
                 break
+            if retries == self.max_retries:
+                raise SimulationDiverged(self._divergence_message(bad_bodies, retries, dt))
             retries += 1
             self.state.copy_from(self._snapshot)
             rigid.restore(body_snapshot)
             self.dt_scale *= 0.5
-            if retries > self.max_retries:
-                raise SimulationDiverged(
-                    f"frame {self.frame}: {bad} particles non-finite or faster than "
-                    f"{self.model.max_speed:.3g} m/s and {bad_bodies} bodies non-finite or runaway "
-                    f"after {retries - 1} dt cuts (dt {dt:.3g} s); reduce the spacing, raise the viscosity "
-                    "or the sound speed, or soften contact_stiffness")
         if self.state.count:
             self._last_speed = float(self.solver.max_speed.numpy()[0])
+            self._last_speed_all = float(self.solver.max_speed_all.numpy()[0])
             self._last_accel = float(self.solver.max_accel.numpy()[0])
         if retries == 0:
             self.dt_scale = min(1.0, self.dt_scale * 2.0)  # undo one cut per good frame
@@ -128,11 +144,60 @@ class World:
         self.substeps_total += substeps
         wall = time.perf_counter() - t0
         self._frame_info = dict(info, dt=dt, substeps=substeps, retries=retries, wall_ms=1e3 * wall,
-                                broad_phase=self.model.config.broad_phase, bodies=len(rigid.records))
+                                broad_phase=self.model.config.broad_phase, bodies=len(rigid.records),
+                                sound_speed=self.sound_speed, runaway_speed=self.solver.speed_limit)
         return FrameStats(self.frame, self.time, substeps, dt, retries, self._last_speed, wall)
 
-    def _advance(self, frame_dt: float) -> tuple[int, float, int, dict]:
+    def plausible_speed(self) -> float:
+        """Fastest speed [m/s] a physical flow reaches now: twice (splash jets) the larger of the
+        expected undriven speed and the fastest body (bodies drive the fluid)."""
+        body_v = self.rigid.velocities()[0] if self.rigid.records else np.zeros((0, 3))
+        return JET_FACTOR * max(self.expected_speed, float(np.linalg.norm(body_v, axis=1).max(initial=0.0)))
+
+    def _adapt_sound_speed(self) -> None:
+        """Tait: keep the last frame's flow below ``max_mach`` (raise c; relax 5% a frame).
+
+        Only plausible speeds count: a blow-up must not raise c (and so shrink dt) after itself.
+        """
+        m = self.model
+        if m.eos != EOS_TAIT:
+            return
+        target = max(m.sound_speed, min(self._last_speed, self.plausible_speed()) / m.config.max_mach)
+        c = target if target > self.sound_speed else max(target, 0.95 * self.sound_speed)
+        if c != self.sound_speed:
+            self.sound_speed = c
+            self.solver.set_sound_speed(c)
+
+    def runaway_speed(self) -> float:
+        """Speed [m/s] above which a fluid particle counts as diverged in the coming frame:
+        ``config.max_speed``, or RUNAWAY_FACTOR times the larger of the scene's sound speed and
+        the plausible speed (fixed by the scene and its bodies, not by the flow itself)."""
+        if self.model.max_speed:
+            return self.model.max_speed
+        return RUNAWAY_FACTOR * max(self.model.sound_speed, self.plausible_speed())
+
+    def _divergence_message(self, bad_bodies: int, cuts: int, dt: float) -> str:
+        cfg = self.model.config
+        parts = [f"frame {self.frame} (t = {self.time:.4g} s) diverged after {cuts} dt cuts (dt {dt:.3g} s):"]
+        idx = self.solver.runaway_particles() if self.state.count else np.zeros(0, int)
+        if len(idx):
+            x = self.positions()[idx]
+            x = x[np.isfinite(x).all(axis=1)]
+            where = (f" around {np.round(np.median(x, axis=0), 3).tolist()} m (box {np.round(x.min(axis=0), 3).tolist()}"
+                     f" .. {np.round(x.max(axis=0), 3).tolist()})") if len(x) else " (all non-finite)"
+            parts.append(f"{len(idx)} fluid particles non-finite or faster than {self.solver.speed_limit:.3g} m/s{where};")
+        if bad_bodies:
+            parts.append(f"{bad_bodies} bodies non-finite or faster than {self.rigid.speed_limit:.3g} m/s;")
+        parts.append(f"try a smaller cfl (now {cfg.cfl:g}), a higher viscosity (now {cfg.viscosity:g} Pa s), "
+                     f"a lower max_mach (now {cfg.max_mach:g}) for fast impacts, or a softer contact_stiffness "
+                     f"(now {cfg.contact_stiffness:g} N/m) for bodies")
+        return " ".join(parts)
+
+    def _advance(self, frame_dt: float, check: bool = False) -> tuple[int, float, int, dict]:
         """Run one frame's substeps; returns (substeps, smallest dt, diverged bodies, rigid info).
+
+        ``check`` (on retries): read the divergence counter every ``retry_check_every`` substeps
+        and stop the frame at the first sign, rather than finishing a doomed frame at dt/16.
 
         Without bodies: equal substeps of the fluid's stable dt. With bodies the frame is split
         into broad-phase windows (``broad_phase_interval``, default one fluid step): each window
@@ -145,9 +210,8 @@ class World:
         if rigid.arrays.n == 0:
             substeps = max(1, math.ceil(frame_dt / dt_fluid - 1e-9))
             rigid.begin_frame(frame_dt, None, self._last_speed)
-            for _ in range(substeps):
-                self._substep(frame_dt / substeps)
-            return substeps, frame_dt / substeps, 0, dict(rigid.info, broad_phases=0)
+            done = self._run_substeps(substeps, frame_dt / substeps, check)
+            return done, frame_dt / substeps, 0, dict(rigid.info, broad_phases=0)
         # windows follow the *uncut* fluid step: after a dt cut the substeps multiply, not the broad phases
         interval = cfg.broad_phase_interval or dt_fluid / self.dt_scale
         windows = max(1, math.ceil(frame_dt / interval - 1e-9))
@@ -158,8 +222,8 @@ class World:
             contact_dt = rigid.begin_frame(window, fluid_x, self._last_speed)
             substeps = max(1, math.ceil(window / min(dt_fluid, contact_dt * self.dt_scale) - 1e-9))
             dt = window / substeps
-            for _ in range(substeps):
-                self._substep(dt)
+            if self._run_substeps(substeps, dt, check) < substeps:
+                return total + substeps, min(dt_min, dt), 0, dict(rigid.info)
             rigid.integrate_free(substeps, dt)  # CPU work while the GPU runs the queued substeps
             bad_bodies = rigid.finish_frame(window)
             total += substeps
@@ -170,6 +234,14 @@ class World:
                 return total, dt_min, bad_bodies, dict(rigid.info)
         info = dict(rigid.info, active_bodies=active_sum / total, broad_phase_ms=bp_ms, broad_phases=windows)
         return total, dt_min, 0, info
+
+    def _run_substeps(self, substeps: int, dt: float, check: bool) -> int:
+        """Run substeps of dt; with ``check``, stop early once a particle diverged. Returns how many ran."""
+        for k in range(substeps):
+            self._substep(dt)
+            if check and (k + 1) % self.retry_check_every == 0 and self.solver.bad_count.numpy()[0]:
+                return k + 1
+        return substeps
 
     def _substep(self, dt: float) -> None:
         rigid = self.rigid
@@ -201,9 +273,16 @@ class World:
         contact springs, capped at ``max_separation_speed``).
 
         Raises ValueError with the reason: not a BodySpec, a bad mesh (rigid.MeshError), or more
-        spheres than :attr:`max_spheres_per_body`.
+        spheres than :attr:`max_spheres_per_body`; BudgetError past ``budget.max_bodies`` or free memory.
         """
+        name = getattr(spec, "name", "?")
+        if name not in self.rigid.records:  # replacing a body does not add one
+            self.budget.check_bodies(f"body {name!r}", len(self.rigid.records) + 1)
+        self.budget.check_memory(f"body {name!r}", SPHERE_BYTES * self.max_spheres_per_body, 0, self.model.device)
         self.rigid.add(spec)
+        m = self.model
+        self.expected_speed = max(self.expected_speed, expected_speed(
+            np.array([spec.position], float), np.array([spec.linear_velocity], float), m.lowest_point, m.config.gravity))
 
     def remove_body(self, name: str) -> bool:
         """Remove a body (dynamic or static); False if there is none of that name."""
@@ -256,7 +335,8 @@ class World:
     def add_fluid_box(self, lo, hi, velocity=(0.0, 0.0, 0.0)) -> int:
         """Fill [lo, hi] with fluid on the model's lattice; returns the number of particles added.
 
-        The sound speed (EOS stiffness) stays the one chosen at scene load.
+        The sound speed (EOS stiffness) stays the one chosen at scene load. The box is counted
+        before it is sampled: BudgetError (a ValueError) past ``budget.max_particles`` or free memory.
         """
         from . import sampling
 
@@ -265,8 +345,12 @@ class World:
             raise ValueError("fluid box: lo and hi must be 3 finite numbers each")
         if np.any(hi <= lo):
             raise ValueError(f"fluid box: hi {hi.tolist()} must exceed lo {lo.tolist()} on every axis")
+        self.budget.check_fluid_box(f"fluid box {lo.tolist()}..{hi.tolist()}", lo, hi, self.model.config.spacing,
+                                    self.state.count + self.model.boundary_count, self.model.device)
         pts = sampling.fluid_box(lo, hi, self.model.config.spacing)
         vel = np.broadcast_to(np.asarray(velocity, float), pts.shape)
+        self.expected_speed = max(self.expected_speed, expected_speed(pts, vel, self.model.lowest_point,
+                                                                      self.model.config.gravity))
         self._replace_state(np.concatenate([self.positions(), pts]), np.concatenate([self.velocities(), vel]))
         return len(pts)
 
