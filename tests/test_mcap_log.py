@@ -453,3 +453,18 @@ def test_flush_interval_must_be_positive(tmp_path):
     for bad in (0, -1.0, float("inf"), float("nan"), "1"):
         with pytest.raises(ValueError, match="flush_interval_s"):
             McapRecorder(tmp_path / f"bad_{bad}.mcap", flush_interval_s=bad)
+
+
+def test_a_full_chunk_reaches_the_os_at_once(tmp_path):
+    """A chunk closed by size is flushed to the OS without waiting for the time bound."""
+    path = tmp_path / "full_chunks.mcap"
+    recorder = McapRecorder(path, chunk_size_bytes=4096, flush_interval_s=3600.0)
+    try:
+        recorder.add_topic("/cloud", PointCloud2, "sensor_data")
+        for step in range(12):  # ~1.3 KB each: a chunk closes every few messages
+            recorder.write("/cloud", _cloud(step), step)
+        _wait_until(lambda: mcap_read.check(path).report.chunks >= 2, "the full chunks")
+        report = mcap_read.check(path).report
+        assert 0 < report.messages < 12 and report.last_log_time_ns < 11  # the open chunk is not written yet
+    finally:
+        recorder.close()

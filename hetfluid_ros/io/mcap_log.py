@@ -9,10 +9,10 @@ indexes and a summary section, so any MCAP/ROS 2 reader (rosbags, Foxglove) can 
 
 Durability: the file is never more than ``flush_interval_s`` (default 1 s) behind. The writer closes
 the open chunk on that time bound as well as on its size, and hands the bytes to the OS after each
-chunk and after each metadata record, so a killed process (SIGKILL, a crash) leaves every chunk
-closed up to the last second, plus the header, schemas, channels and metadata: everything
-``mcap_read`` / ``hetfluid-replay --recover`` need. The summary is written only by close(). The OS
-still holds the bytes in its page cache: a power loss may cost more (no fsync).
+chunk (full or timed) and after each metadata record, so a killed process (SIGKILL, a crash)
+leaves every chunk closed up to the last second, plus the header, schemas, channels and metadata:
+everything ``mcap_read`` / ``hetfluid-replay --recover`` need. The summary is written only by
+close(). The OS still holds the bytes in its page cache: a power loss may cost more (no fsync).
 """
 
 import atexit
@@ -462,10 +462,11 @@ class McapRecorder:
                 break
             if request is not None and self._error is None:
                 try:
+                    position = self._file.tell()
                     self._handle(request, schema_ids, channel_ids)
-                    if isinstance(request, _MetadataRequest):
-                        self._file.flush()  # the run's description is durable before any frame is
-                    elif isinstance(request, _MessageRequest) and flush_by is None:
+                    if self._file.tell() != position:  # a full chunk or a metadata record: on to the OS now
+                        self._file.flush()
+                    if isinstance(request, _MessageRequest) and flush_by is None:
                         flush_by = time.monotonic() + self._flush_interval_s
                 except Exception as error:  # reported by the next write() and by close()
                     self._error = error
