@@ -134,12 +134,12 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
                 raise SceneError(f"{source}: bodies[{k}].name: duplicate body name {spec.name!r}")
             names.add(spec.name)
             scene.bodies.append(spec)
-    scene.estimate_bytes = _count_particles(scene)
+    scene.estimate_bytes = _check_particle_budget(scene)
     scene.warnings = _unheld_fluid(scene)
     return scene
 
 
-def _count_particles(scene: Scene) -> tuple[int, int]:
+def _check_particle_budget(scene: Scene) -> tuple[int, int]:
     """Check fluid and boundary counts item by item (SceneError names the item that goes over);
     returns the (host, device) bytes the model will need."""
     cfg, budget, source = scene.config, scene.budget, scene.source
