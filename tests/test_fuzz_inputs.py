@@ -8,7 +8,6 @@ or a small body; no stepping.
 
 import copy
 import math
-import shutil
 import tempfile
 from pathlib import Path
 
@@ -30,15 +29,10 @@ from test_node_requests import TEAPOT, TINY_SCENE
 
 FUZZ = settings(max_examples=100, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-GARBAGE = Path(tempfile.mkdtemp(prefix="hetfluid_fuzz_")) / "garbage.obj"  # strategies need the path up front
+# the strategies need the path when the module is imported: one fixed file, rewritten, never piling up
+GARBAGE = Path(tempfile.gettempdir()) / "hetfluid_fuzz_garbage.obj"
 GARBAGE.write_bytes(b"\x00\xff not a mesh \x13" * 50)
 INT32 = st.integers(-2**31, 2**31 - 1)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _remove_garbage_mesh():
-    yield
-    shutil.rmtree(GARBAGE.parent, ignore_errors=True)
 
 
 # -- markers ------------------------------------------------------------------------------------------

@@ -71,6 +71,7 @@ def test_delete_actions():
 
 BAD_MARKERS = {
     "nan position": (dict(pos=(0.1, math.nan, 0.1)), "position must be finite"),
+    "far position": (dict(pos=(0.1, 0.1, 1e300)), "farther than 1e\\+06 m from the origin"),
     "inf orientation": (dict(quat=(0, 0, math.inf, 1)), "orientation must be finite"),
     "zero quaternion": (dict(quat=(0, 0, 0, 0)), "quaternion norm"),
     "zero scale": (dict(scale=(0.1, 0.0, 0.1)), "scale must be positive"),

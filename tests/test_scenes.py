@@ -55,6 +55,10 @@ def _with(**changes):
     (_with(static=[{"plane": {"point": [0, 0, 0], "normal": [0, 0, 0], "size": [1, 1]}}]), "static[0].plane.normal"),
     (_with(static=[{"mesh": {"file": "missing.obj"}}]), "static[0].mesh.file"),
     (_with(duration=float("nan")), "duration"),
+    (_with(fluid=[{"box": {"lo": [0, 0, 1e300], "hi": [1, 1, 2e300]}}]), "fluid[0].box.lo"),
+    (_with(static=[{"plane": {"point": [0, -2e6, 0], "normal": [0, 0, 1], "size": [1, 1]}}]), "static[0].plane.point"),
+    (_with(bodies=[{"name": "b", "shape": "sphere", "size": 0.1, "position": [0, 0, 0],
+                    "grid": {"count": [2, 1, 1], "spacing": [1e300, 0, 0]}}]), "bodies[0].grid.spacing"),
     (_with(extra=1), "extra"),
 ])
 def test_bad_fields_are_named(data, field):

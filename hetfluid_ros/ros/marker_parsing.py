@@ -54,6 +54,9 @@ TYPE_NAMES = {Marker.ARROW: "ARROW", Marker.CUBE: "CUBE", Marker.SPHERE: "SPHERE
               Marker.SPHERE_LIST: "SPHERE_LIST", Marker.POINTS: "POINTS", Marker.TEXT_VIEW_FACING: "TEXT_VIEW_FACING",
               Marker.MESH_RESOURCE: "MESH_RESOURCE", Marker.TRIANGLE_LIST: "TRIANGLE_LIST"}
 ACTION_NAMES = {Marker.ADD: "ADD", Marker.DELETE: "DELETE", Marker.DELETEALL: "DELETEALL"}
+MAX_COORDINATE = 1e6
+"""[m] Farthest accepted position from the origin on any axis: positions are float32 on the device,
+whose step there (6 cm) is already coarser than a fluid lattice (and 1e39 would be inf)."""
 _REL_TOL = 1e-6
 
 
@@ -123,9 +126,13 @@ def _pose(marker: Marker) -> tuple[np.ndarray, np.ndarray]:
     quat = np.array([q.x, q.y, q.z, q.w], float)
     if not np.all(np.isfinite(pos)):
         raise RequestError(f"pose.position must be finite, got {pos.tolist()}")
+    if np.any(np.abs(pos) > MAX_COORDINATE):
+        raise RequestError(f"pose.position {pos.tolist()} is farther than {MAX_COORDINATE:g} m from the origin "
+                           "(float32 device positions cannot resolve the lattice there)")
     if not np.all(np.isfinite(quat)):
         raise RequestError(f"pose.orientation must be finite, got {quat.tolist()}")
-    norm = float(np.linalg.norm(quat))
+    with np.errstate(over="ignore"):  # a huge finite quaternion has an inf norm: refused below
+        norm = float(np.linalg.norm(quat))
     if not 0.5 < norm < 2.0:
         raise RequestError(f"pose.orientation: quaternion norm {norm:.3g} is not close to 1 (x y z w = {quat.tolist()})")
     return pos, quat / norm

@@ -24,6 +24,8 @@ from ..config import ConfigError, SolverConfig
 from ..model import ModelBuilder
 from . import containment
 
+MAX_COORDINATE = 1e6
+"""[m] Farthest accepted position on any axis (device positions are float32: their step there is 6 cm)."""
 BUILTIN_SCENES = ("hydrostatic", "dam_break", "demo", "floating_box", "bounce", "teapot_rain", "momentum", "stack")
 
 
@@ -224,7 +226,7 @@ def _static_item(item, where, source, base):
             t = spec.get("thickness")
             out["thickness"] = None if t is None else _positive(t, f"{where}.thickness", source)
     elif kind == "plane":
-        out["point"] = _vec(_required(spec, "point", where, source), f"{where}.point", source)
+        out["point"] = _position(_required(spec, "point", where, source), f"{where}.point", source)
         normal = _vec(_required(spec, "normal", where, source), f"{where}.normal", source)
         if np.linalg.norm(normal) == 0:
             raise SceneError(f"{source}: {where}.normal: must be non-zero")
@@ -292,7 +294,7 @@ def _body_items(item, where, source, base, budget: Budget, present: int) -> list
         friction=_nonneg(item.get("friction", 0.5), f"{where}.friction", source),
         restitution=_positive(item.get("restitution", 0.5), f"{where}.restitution", source),
         sphere_radius=None if radius is None else _positive(radius, f"{where}.sphere_radius", source))
-    position = _vec(_required(item, "position", where, source), f"{where}.position", source)
+    position = _position(_required(item, "position", where, source), f"{where}.position", source)
     offsets, names = [np.zeros(3)], [name]
     count = [1, 1, 1]
     if "grid" in item:
@@ -309,7 +311,13 @@ def _body_items(item, where, source, base, budget: Budget, present: int) -> list
     if "grid" in item:
         step = _vec(_required(grid, "spacing", f"{where}.grid", source), f"{where}.grid.spacing", source)
         idx = np.stack(np.meshgrid(*[np.arange(c) for c in count], indexing="ij"), -1).reshape(-1, 3)
-        offsets = list(idx * step)
+        with np.errstate(over="ignore"):  # an absurd spacing overflows to inf: refused just below
+            offsets = idx * step
+            farthest = float(np.abs(position + offsets).max())
+        if not farthest <= MAX_COORDINATE:
+            raise SceneError(f"{source}: {where}.grid.spacing: the grid reaches {farthest:g} m from the origin, "
+                             f"farther than {MAX_COORDINATE:g} m")
+        offsets = list(offsets)
         names = [f"{name}_{k:04d}" for k in range(len(idx))]
     out = []
     for nm, off in zip(names, offsets):
@@ -358,9 +366,10 @@ def _load_mesh(spec, where, source, base):
         raise SceneError(f"{source}: {where}.scale: one number or three")
     rpy = np.radians(_vec(spec.get("rotation_rpy_deg", [0, 0, 0]), f"{where}.rotation_rpy_deg", source))
     verts = np.asarray(mesh.vertices, float) * scale
-    verts = verts @ _rpy_matrix(rpy).T + _vec(spec.get("position", [0, 0, 0]), f"{where}.position", source)
-    if not np.all(np.isfinite(verts)):
-        raise SceneError(f"{source}: {where}.file: {str(path)!r} has non-finite vertices (or the scale overflows)")
+    verts = verts @ _rpy_matrix(rpy).T + _position(spec.get("position", [0, 0, 0]), f"{where}.position", source)
+    if not np.all(np.isfinite(verts)) or np.any(np.abs(verts) > MAX_COORDINATE):
+        raise SceneError(f"{source}: {where}.file: {str(path)!r} has vertices that are not finite or farther than "
+                         f"{MAX_COORDINATE:g} m from the origin (check scale and position)")
     return verts, np.asarray(mesh.faces, int)
 
 
@@ -407,9 +416,18 @@ def _vec(value, where, source) -> np.ndarray:
     return arr
 
 
+def _position(value, where, source) -> np.ndarray:
+    """A point [m] within MAX_COORDINATE of the origin on every axis."""
+    arr = _vec(value, where, source)
+    if np.any(np.abs(arr) > MAX_COORDINATE):
+        raise SceneError(f"{source}: {where}: {arr.tolist()} is farther than {MAX_COORDINATE:g} m from the origin "
+                         "(float32 device positions cannot resolve the lattice there)")
+    return arr
+
+
 def _box(spec, where, source):
-    lo = _vec(_required(spec, "lo", where, source), f"{where}.lo", source)
-    hi = _vec(_required(spec, "hi", where, source), f"{where}.hi", source)
+    lo = _position(_required(spec, "lo", where, source), f"{where}.lo", source)
+    hi = _position(_required(spec, "hi", where, source), f"{where}.hi", source)
     if np.any(hi <= lo):
         raise SceneError(f"{source}: {where}: hi {hi.tolist()} must exceed lo {lo.tolist()} on every axis")
     return lo, hi
