@@ -110,3 +110,31 @@ def test_a_real_blow_up_fails_fast_and_names_the_particles(monkeypatch):
     assert "1 fluid particles" in msg and "around" in msg and "cfl" in msg
     # 4 cuts, each retry stopped at its first check: far less work than 1+2+4+8+16 full frames
     assert len(ran) <= normal + 4 * World.retry_check_every
+
+
+def particles_through_walls(x: np.ndarray, lo, hi) -> int:
+    """Fluid below the floor or beside the side walls of a tank [lo, hi] (tall: nothing spills)."""
+    return int(((x < np.asarray(lo)) | (x[:, :2] > np.asarray(hi)[:2]).any(axis=1)[:, None]).any(axis=1).sum())
+
+
+@pytest.mark.parametrize("case", ["mueller_k3", "impact_mach_0.5"])
+def test_walls_hold_soft_fluid_and_fast_impacts(case):
+    """Müller k = 3 lost 57% of a column through the floor in 0.2 s; an impact at half the sound
+    speed lost 10-12%. The hard wall constraint holds both."""
+    lo, hi = (0.0, 0.0, 0.0), (0.2, 0.2, 3.0)
+    if case == "mueller_k3":
+        b = ModelBuilder(SolverConfig(spacing=0.02, viscosity=0.1, eos="mueller", mueller_stiffness=3.0))
+        b.add_fluid_box(lo, (0.2, 0.2, 0.2))
+    else:
+        b = ModelBuilder(SolverConfig(spacing=0.02, viscosity=0.1, max_mach=1.0))
+        b.add_fluid_box((0.04, 0.04, 0.02), (0.16, 0.16, 0.14), velocity=(0.0, 0.0, -5.0))
+    b.add_tank(lo, hi)
+    world = World(b.finalize("cpu"))
+    if case != "mueller_k3":
+        assert 5.0 >= 0.45 * world.sound_speed  # the impact really is near Mach 0.5
+    worst = 0
+    while world.time < 0.5:
+        world.step_frame()
+        worst = max(worst, particles_through_walls(world.positions(), lo, hi))
+    assert worst == 0
+    assert world.positions()[:, 2].min() >= 0.2 * world.model.config.spacing  # the margin, a quarter spacing

@@ -95,16 +95,53 @@ def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v
     force[b] = f
 
 
+WALL_MARGIN = 0.25  # [spacings] fluid never comes closer than this to a wall face (rest: 0.5)
+
+
+@wp.kernel
+def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), wall_point: wp.array(dtype=wp.vec3),
+                  wall_normal: wp.array(dtype=wp.vec3), wall_thickness: wp.array(dtype=float),
+                  margin: float, h: float, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
+    """Hard non-penetration: a particle closer than ``margin`` to the face of a wall sample within
+    h is put back on the margin and loses its velocity into the wall (inelastic, frictionless).
+
+    Pressure and the contact spring scale with the sound speed, so a soft EOS, an impact near
+    Mach 0.5 or a heavy body could push fluid through a wall only h thick; this constraint holds
+    at any speed (a particle moves < 0.4 h per substep). Only particles on the fluid side or less
+    than half a wall thickness in are affected, so fluid spilled outside a tank is never pulled in.
+    """
+    i = wp.tid()
+    xi = x[i]
+    vi = v[i]
+    q = wp.hash_grid_query(static_grid, xi, h)
+    b = int(0)
+    while wp.hash_grid_query_next(q, b):
+        n = wall_normal[b]
+        if wp.length_sq(n) > 0.0 and wp.length_sq(xi - xb[b]) < h * h:
+            s = wp.dot(xi - wall_point[b], n)
+            if s < margin and s > -0.5 * wall_thickness[b]:
+                xi = xi + (margin - s) * n
+                vn = wp.dot(vi, n)
+                if vn < 0.0:
+                    vi = vi - vn * n
+    x[i] = xi
+    v[i] = vi
+
+
 class BoundarySet:
     """The static boundary samples the fluid sees, with their hash table (built once).
 
     positions: wp.array vec3 [m], shape (nb,); psi: boundary volumes as masses [kg], shape (nb,);
-    friction: viscosity multiplier per sample, shape (nb,); table: static :class:`SpatialHash`.
+    friction: viscosity multiplier per sample, shape (nb,); table: static :class:`SpatialHash`;
+    wall_point, wall_normal (vec3, (nb,)) and wall_thickness ((nb,) [m]): the face each sample
+    belongs to for :func:`enforce_walls` (normal zero: no hard constraint, e.g. mesh samples).
     The model's own samples come first, so ``model.static_samples(name)`` slices stay valid.
     """
 
-    def __init__(self, positions: wp.array, psi: wp.array, friction: wp.array, table: SpatialHash):
+    def __init__(self, positions: wp.array, psi: wp.array, friction: wp.array, table: SpatialHash,
+                 wall_point: wp.array, wall_normal: wp.array, wall_thickness: wp.array):
         self.positions, self.psi, self.friction, self.table = positions, psi, friction, table
+        self.wall_point, self.wall_normal, self.wall_thickness = wall_point, wall_normal, wall_thickness
 
     @property
     def count(self) -> int:
@@ -112,11 +149,13 @@ class BoundarySet:
 
     @classmethod
     def from_model(cls, model) -> "BoundarySet":
-        return cls(model.boundary_positions, model.boundary_psi, model.boundary_friction, model.static_hash)
+        return cls(model.boundary_positions, model.boundary_psi, model.boundary_friction, model.static_hash,
+                   model.wall_point, model.wall_normal, model.wall_thickness)
 
     @classmethod
     def extended(cls, model, points, psi, friction) -> "BoundarySet":
-        """The model's samples plus extra lattice samples (numpy (k,3) [m], (k,), (k,)); rehashed."""
+        """The model's samples plus extra lattice samples (numpy (k,3) [m], (k,), (k,)); rehashed.
+        The extra samples (static bodies) have no hard wall constraint."""
         import numpy as np
 
         if len(points) == 0:
@@ -125,9 +164,13 @@ class BoundarySet:
         pos = np.concatenate([model.boundary_positions_host, np.asarray(points, np.float64)])
         psi_all = np.concatenate([model.boundary_psi.numpy(), np.asarray(psi, np.float32)])
         fr = np.concatenate([model.boundary_friction.numpy(), np.asarray(friction, np.float32)])
+        none = np.zeros((len(points), 3), np.float32)
         with wp.ScopedDevice(device):
             positions = wp.array(pos.astype(np.float32), dtype=wp.vec3)
             table = SpatialHash(model.h, device)
             table.build(positions)
             return cls(positions, wp.array(psi_all.astype(np.float32), dtype=float),
-                       wp.array(fr.astype(np.float32), dtype=float), table)
+                       wp.array(fr.astype(np.float32), dtype=float), table,
+                       wp.array(np.concatenate([model.wall_point.numpy(), none]), dtype=wp.vec3),
+                       wp.array(np.concatenate([model.wall_normal.numpy(), none]), dtype=wp.vec3),
+                       wp.array(np.concatenate([model.wall_thickness.numpy(), none[:, 0]]), dtype=float))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .boundary import WALL_CONTACT_RANGE, BoundarySet, boundary_pair_force, wall_contact_gains
+from .boundary import WALL_CONTACT_RANGE, WALL_MARGIN, BoundarySet, boundary_pair_force, enforce_walls, wall_contact_gains
 from .hashing import SpatialHash
 from .kernels import SPIKY_FACTOR, poly6_grad, poly6_laplacian, spiky, spiky_grad, viscosity_laplacian
 from .model import EOS_TAIT, Model, tait_stiffness
@@ -224,6 +224,11 @@ class FluidSolver:
                                            self.integrator, self.speed_limit, self.max_speed, self.max_speed_all,
                                            self.max_accel, self.bad_count, self.runaway],
                   device=self.model.device)
+        bnd, m = self.boundary, self.model
+        if bnd.count:
+            wp.launch(enforce_walls, n, [bnd.table.id, bnd.positions, bnd.wall_point, bnd.wall_normal,
+                                         bnd.wall_thickness, WALL_MARGIN * m.config.spacing, m.h, state.x, state.v],
+                      device=m.device)
 
     def substep(self, state: State, dt: float) -> None:
         if state.count == 0:

@@ -46,6 +46,7 @@ class ModelBuilder:
     _static_points: list = field(default_factory=list)
     _static_friction: list = field(default_factory=list)
     _static_lattice: list = field(default_factory=list)  # True: lattice wall (psi = m); False: Akinci
+    _static_planes: list = field(default_factory=list)  # (surface points, normals, thickness) per item
     statics: list = field(default_factory=list)
     bodies: list = field(default_factory=list)  # rigid.BodySpec, added to the World at start
 
@@ -60,11 +61,17 @@ class ModelBuilder:
         return len(pts)
 
     # -- static geometry ----------------------------------------------------------------------
-    def _add_static(self, name, kind, params, points, friction, lattice):
+    def _add_static(self, name, kind, params, points, friction, lattice, planes=None, thickness=0.0):
+        """``planes``: (surface point, unit normal into the fluid) per sample, for the hard wall
+        constraint (fluid never closer than a quarter spacing to the face); None: no constraint."""
         if len(points) == 0:
             raise ValueError(f"static '{name}': sampling produced no boundary particles (too small?)")
         first = sum(len(p) for p in self._static_points)
-        self._static_points.append(np.asarray(points, np.float64))
+        points = np.asarray(points, np.float64)
+        if planes is None:
+            planes = (points, np.zeros_like(points))
+        self._static_planes.append((planes[0], planes[1], np.full(len(points), float(thickness))))
+        self._static_points.append(points)
         self._static_friction.append(np.full(len(points), float(friction)))
         self._static_lattice.append(np.full(len(points), lattice))
         self.statics.append(StaticObject(name, kind, params, first, len(points)))
@@ -77,7 +84,7 @@ class ModelBuilder:
         t = self._thickness(thickness)
         pts = sampling.tank_walls(lo, hi, self.config.spacing, t, open_top)
         self._add_static(name, "tank", {"lo": lo, "hi": hi, "open_top": open_top, "thickness": t},
-                         pts, friction, True)
+                         pts, friction, True, sampling.tank_wall_planes(pts, lo, hi), t)
 
     def add_box(self, lo, hi, name="box", friction=1.0):
         """A solid box obstacle occupying [lo, hi]."""
@@ -86,7 +93,7 @@ class ModelBuilder:
             raise ValueError(f"box '{name}': hi must exceed lo on every axis")
         t = self._thickness(None)
         pts = sampling.solid_box_shell(lo, hi, self.config.spacing, t)
-        self._add_static(name, "box", {"lo": lo, "hi": hi}, pts, friction, True)
+        self._add_static(name, "box", {"lo": lo, "hi": hi}, pts, friction, True, sampling.box_shell_planes(pts, lo, hi), t)
 
     def add_plane(self, point, normal, size, name="plane", friction=1.0):
         """A finite plane patch of ``size`` (su, sv) [m], solid behind its ``normal``."""
@@ -96,9 +103,10 @@ class ModelBuilder:
         size = np.asarray(size, float)
         if size.shape != (2,) or np.any(~np.isfinite(size)) or np.any(size <= 0):
             raise ValueError(f"plane '{name}': size must be two positive numbers, got {size.tolist()}")
-        pts = sampling.plane_patch(point, normal, size, self.config.spacing, self._thickness(None))
+        t = self._thickness(None)
+        pts = sampling.plane_patch(point, normal, size, self.config.spacing, t)
         self._add_static(name, "plane", {"point": point, "normal": normal / np.linalg.norm(normal),
-                                         "size": size}, pts, friction, True)
+                                         "size": size}, pts, friction, True, sampling.plane_planes(pts, point, normal), t)
 
     def add_mesh(self, vertices, faces, name="mesh", friction=1.0):
         """A static triangle mesh (already in world coordinates), sampled as one surface layer."""
@@ -180,6 +188,10 @@ class Model:
             psi = akinci_psi(self.static_hash, self.boundary_positions, self.rest_density, self.h, self.density_scale)
             psi = np.where(lattice, self.particle_mass, psi.numpy())
             self.boundary_psi = wp.array(psi.astype(np.float32), dtype=float)
+            planes = builder._static_planes
+            self.wall_point = wp.array(_stack([p[0] for p in planes], (0, 3)).astype(np.float32), dtype=wp.vec3)
+            self.wall_normal = wp.array(_stack([p[1] for p in planes], (0, 3)).astype(np.float32), dtype=wp.vec3)
+            self.wall_thickness = wp.array(_stack([p[2] for p in planes], (0,)).astype(np.float32), dtype=float)
 
     @property
     def fluid_count(self) -> int:
@@ -193,6 +205,10 @@ class Model:
             if s.name == name:
                 return slice(s.first, s.first + s.count)
         raise KeyError(f"no static object named {name!r}")
+
+
+def _stack(parts: list, empty_shape: tuple) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.zeros(empty_shape)
 
 
 def tait_stiffness(cfg: SolverConfig, sound_speed: float) -> float:

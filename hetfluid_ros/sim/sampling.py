@@ -75,6 +75,35 @@ def plane_patch(point, normal, size, spacing: float, thickness: float) -> np.nda
     return np.asarray(point, float) + g[:, :1] * u + g[:, 1:2] * v + g[:, 2:3] * n
 
 
+def tank_wall_planes(points: np.ndarray, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """Wall face each tank sample belongs to: (surface points (n,3) [m], unit normals into the
+    fluid (n,3)), the nearest point of the inner region [lo, hi] and the direction to it."""
+    q = np.clip(points, lo, hi)
+    d = q - points
+    return q, d / np.linalg.norm(d, axis=1, keepdims=True)  # samples lie outside [lo, hi]: |d| > 0
+
+
+def box_shell_planes(points: np.ndarray, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest face of a solid box for each of its samples: (points on that face, outward normals)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    depth = np.concatenate([points - lo, hi - points], axis=1)  # (n, 6): -x, -y, -z, +x, +y, +z faces
+    face = depth.argmin(axis=1)
+    axis, side = face % 3, np.where(face < 3, -1.0, 1.0)
+    rows = np.arange(len(points))
+    normal = np.zeros_like(points)
+    normal[rows, axis] = side
+    q = points.copy()
+    q[rows, axis] = np.where(side < 0, lo[axis], hi[axis])
+    return q, normal
+
+
+def plane_planes(points: np.ndarray, point, normal) -> tuple[np.ndarray, np.ndarray]:
+    """The plane itself for each sample behind it: (projections onto the plane, its unit normal)."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    q = points - ((points - np.asarray(point, float)) @ n)[:, None] * n
+    return q, np.broadcast_to(n, points.shape).copy()
+
+
 def mesh_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
     """One layer of points on a triangle mesh surface, about ``spacing`` apart (deterministic)."""
     tri = vertices[faces]  # (f, 3, 3)
