@@ -9,9 +9,10 @@ the common figures:
 - ``max_speed``: fastest finite fluid particle or body centre of mass over the run [m/s]
 - ``energy_*``: mechanical energy E = sum 0.5 m v^2 + m g h (fluid particles of mass
   ``model.particle_mass``; bodies: translation, rotation and height of the centre of mass), heights
-  above the lowest static geometry. ``energy_drift_J`` = E(end) - E(0); ``energy_growth_J`` =
-  max_t E(t) - E(0), the figure held to "must not grow" (an EOS stores compression energy outside E,
-  so E never exceeds E(0) without a numerical source); ``*_rel`` divide by E(0).
+  above the lowest static top face or content bottom at the start. ``energy_drift_J`` = E(end) - E(0);
+  ``energy_growth_J`` = max_t E(t) - E(0), the figure held to "must not grow" (an EOS stores
+  compression energy outside E, so E never exceeds E(0) without a numerical source); ``*_rel``
+  divide by E(0).
 - ``escaped``: most fluid particles outside every tank at once, over the run (outside the outer
   wall faces by default; the inner faces, as ``validate.count_escaped`` counts, where a case says so)
 - ``removed``: fluid particles that are no longer there (carved out by a new body)
@@ -424,7 +425,7 @@ def case_heavy_body_on_fluid(s: Settings) -> dict:
 
 
 def case_dam_break_explicit(s: Settings) -> dict:
-    world = scene_world("dam_break", s, spacing=DAM_A / (8 if s.quick else 18), integrator="explicit_euler")
+    world = scene_world("dam_break", s, spacing=DAM_A / (12 if s.quick else 18), integrator="explicit_euler")
     return Probe(world, s).run(0.35 if s.quick else 1.0).figures()
 
 
@@ -446,10 +447,13 @@ def case_rigid(s: Settings, case: str, quick: dict | None = None, **size) -> dic
 
 
 # -- 6. far from the origin -----------------------------------------------------------------------
+SURGE_END = 3.5  # front Z = x/a up to which the far cases compare (the far wall is at Z = 4; the splash is chaotic)
+
+
 @functools.lru_cache(maxsize=8)
 def dam_break_far(device: str, quick: bool, offset: float) -> dict:
-    """Dam break with every coordinate shifted by ``offset`` [m]: front Z(t) and energy E(t)."""
-    scene = load_scene("dam_break", {"spacing": DAM_A / (8 if quick else 12)})
+    """Dam break with every coordinate shifted by ``offset`` [m]: front Z(t) and energy E(t) of the surge."""
+    scene = load_scene("dam_break", {"spacing": DAM_A / (12 if quick else 18)})
     shift = np.full(3, offset)
     for item in scene.fluid + scene.static:
         item["lo"], item["hi"] = item["lo"] + shift, item["hi"] + shift
@@ -461,20 +465,24 @@ def dam_break_far(device: str, quick: bool, offset: float) -> dict:
         energy.append(mechanical_energy(w, offset))
 
     probe = Probe(world, Settings(device, quick, label=f"dam_break@{offset:g}"), z_ref=offset)
-    probe.run(0.3 if quick else 0.6, SHORT_FRAME, every=sample)
+    probe.run(0.25, SHORT_FRAME, every=sample)
     return {**probe.figures(), "front": front, "energy": energy}
 
 
 def case_far_from_origin(s: Settings, offset: float) -> dict:
+    """The shifted dam break against the one at the origin, sample by sample while the surge runs
+    (origin front below SURGE_END): largest front difference / origin front, largest energy
+    difference / initial energy."""
     home, far = dam_break_far(s.device, s.quick, 0.0), dam_break_far(s.device, s.quick, offset)
-    n = min(len(home["front"]), len(far["front"]))
-    front_error = max((abs(a - b) / a for a, b in zip(home["front"][:n], far["front"][:n])), default=math.inf)
-    e_error = max((abs(a - b) / abs(home["energy_initial_J"]) for a, b in zip(home["energy"][:n], far["energy"][:n])),
-                  default=math.inf)
+    surge = [k for k, z in enumerate(home["front"]) if z < SURGE_END]
+    complete = len(far["front"]) > surge[-1]
+    front_error = e_error = math.inf
+    if complete:
+        front_error = max(abs(far["front"][k] - home["front"][k]) / home["front"][k] for k in surge)
+        e_error = max(abs(far["energy"][k] - home["energy"][k]) for k in surge) / abs(home["energy_initial_J"])
     figures = {k: v for k, v in far.items() if k not in ("front", "energy")}
-    return {**figures, "front_error_vs_origin": front_error if n == len(home["front"]) else math.inf,
-            "energy_error_vs_origin": e_error if n == len(home["energy"]) else math.inf,
-            "front_at_end": far["front"][-1] if far["front"] else None, "front_at_end_origin": home["front"][-1]}
+    return {**figures, "front_error_vs_origin": front_error, "energy_error_vs_origin": e_error,
+            "surge_samples": len(surge), "origin_energy_growth_rel": home["energy_growth_rel"]}
 
 
 # -- 7. requests ----------------------------------------------------------------------------------
@@ -640,8 +648,10 @@ def case_degenerate_mesh(s: Settings) -> dict:
         return Probe(world, s).run(0.5 if s.quick else 1.5).figures()
 
 
-QUICK_SPACING = {"hydrostatic": 0.02, "dam_break": DAM_A / 8, "demo": 0.04, "floating_box": 0.04,
-                 "teapot_rain": 0.04, "momentum": 0.04}  # others have no fluid: spacing only sets sphere sizes
+# coarser spacings that divide the scenes' fluid blocks and tanks (a block that does not fit the lattice
+# overfills by up to half a spacing and starts with a pressure blast); the others have no fluid
+QUICK_SPACING = {"hydrostatic": 0.02, "dam_break": DAM_A / 12, "demo": 0.05, "floating_box": 0.04,
+                 "teapot_rain": 0.04, "momentum": 0.04}
 # [s] where 1 s is slow on 2 cores: 200 teapots (1 s takes 1.5 min), stiff DEM stacks and collisions
 QUICK_DURATION = {"teapot_rain": 0.3, "stack": 0.5, "momentum": 0.5}
 
