@@ -146,10 +146,12 @@ CASES_LIST = [
           RUNS, NO_NAN, ("escaped", "<=", 0), no_penetration(), ("energy_drift", "<=", ENERGY_TOLERANCE),
           ("creep_after_sleep", "<=", 0.001)),
     # 6. far from the origin
-    _case("far_1e4", "far", "dam break shifted by 1e4 m on every axis vs at the origin: front and energy during the surge",
+    _case("far_1e4", "far", "dam break shifted by 1e4 m on every axis vs at the origin: front and energy "
+          "during the surge",
           P(sc.case_far_from_origin, offset=1e4), RUNS, NO_NAN, NO_ESCAPE,
           ("front_error_vs_origin", "<=", 0.05), ("energy_error_vs_origin", "<=", 0.02)),
-    _case("far_1e5", "far", "dam break shifted by 1e5 m on every axis vs at the origin: front and energy during the surge",
+    _case("far_1e5", "far", "dam break shifted by 1e5 m on every axis vs at the origin: front and energy "
+          "during the surge",
           P(sc.case_far_from_origin, offset=1e5), RUNS, NO_NAN, NO_ESCAPE,
           ("front_error_vs_origin", "<=", 0.05), ("energy_error_vs_origin", "<=", 0.02)),
     # 7. requests
