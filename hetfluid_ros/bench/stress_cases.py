@@ -437,7 +437,7 @@ def case_rigid(s: Settings, case: str, quick: dict | None = None, **size) -> dic
     meaning (bodies or spheres that ended where they must not be); ``energy_drift`` its fraction."""
     from . import stress_rigid_cases
 
-    result = getattr(stress_rigid_cases, case)(s.device, **size, **((quick or {}) if s.quick else {}))
+    result = getattr(stress_rigid_cases, case)(s.device, **{**size, **((quick or {}) if s.quick else {})})
     out = {k: v for k, v in result.items() if k not in ("outcome", "wall_s", "error", "max_penetration")}
     out["penetration_m"] = result.get("max_penetration")
     if result.get("error"):
