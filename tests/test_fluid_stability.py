@@ -138,3 +138,17 @@ def test_walls_hold_soft_fluid_and_fast_impacts(case):
         worst = max(worst, particles_through_walls(world.positions(), lo, hi))
     assert worst == 0
     assert world.positions()[:, 2].min() >= 0.2 * world.model.config.spacing  # the margin, a quarter spacing
+
+
+def test_explicit_euler_is_guarded_against_energy_gain():
+    """The paper's explicit Euler doubled a dam break's energy; the guard retries any frame that
+    ends above the energy after the last edit (+2%), so the run stays physical."""
+    scene = load_scene("dam_break", {"integrator": "explicit_euler", "spacing": 0.02})
+    world = World(scene.finalize("cpu"))
+    e0 = world.mechanical_energy()
+    retried = 0
+    while world.time < 0.3:
+        retried += world.step_frame().retries
+        assert world.mechanical_energy() <= e0 * (1 + World.energy_gain_tolerance)
+    assert retried > 0  # the guard had work to do: unguarded, this run gains energy
+    assert count_escaped(world, scene.static[0]) == 0

@@ -138,6 +138,15 @@ def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), 
         wp.atomic_add(bad_count, 0, 1)
 
 
+@wp.kernel
+def particle_energy(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass: float, gravity: wp.vec3,
+                    reference: wp.vec3, out: wp.array(dtype=float)):
+    """Kinetic plus potential energy [J] of each particle, potential measured from ``reference``."""
+    i = wp.tid()
+    vi = v[i]
+    out[i] = mass * (0.5 * wp.dot(vi, vi) - wp.dot(gravity, x[i] - reference))
+
+
 class FluidSolver:
     """Weakly compressible SPH substep on one model (Tait or Müller EOS).
 
@@ -164,6 +173,7 @@ class FluidSolver:
             self.max_accel = wp.zeros(1, dtype=float)
             self.bad_count = wp.zeros(1, dtype=int)
             self.runaway = wp.zeros(0, dtype=int)
+            self._energy = wp.zeros(0, dtype=float)
 
     def set_sound_speed(self, sound_speed: float) -> None:
         """Use sound speed c [m/s]: the Tait stiffness and the wall contact gains follow it (the
@@ -179,6 +189,18 @@ class FluidSolver:
         self.max_accel.zero_()
         self.bad_count.zero_()
         self.runaway.zero_()
+
+    def mechanical_energy(self, state: State) -> float:
+        """Kinetic plus potential energy [J] of the fluid, potential from the scene's lowest point."""
+        m, n = self.model, state.count
+        if n == 0:
+            return 0.0
+        if self._energy.shape[0] != n:
+            self._energy = wp.zeros(n, dtype=float, device=m.device)
+        reference = wp.vec3(*(m.lowest_height * m.up))
+        wp.launch(particle_energy, n, [state.x, state.v, m.particle_mass, m.gravity, reference, self._energy],
+                  device=m.device)
+        return float(wp.utils.array_sum(self._energy))
 
     def runaway_particles(self) -> np.ndarray:
         """Indices of the particles flagged non-finite or too fast since :meth:`reset_monitors`."""

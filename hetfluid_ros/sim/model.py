@@ -160,6 +160,13 @@ class Model:
         # weak or zero gravity still needs a stiff EOS: scale by at least standard gravity
         g = max(float(np.linalg.norm(cfg.gravity)), STANDARD_GRAVITY)
         self.lowest_point = float(min(fluid[:, 2].min(initial=np.inf), pts[:, 2].min(initial=np.inf)))
+        # "up" is against gravity (z without gravity); potential energies are measured from the
+        # scene's lowest point along it, so mechanical energies are positive and comparable
+        g_norm = float(np.linalg.norm(cfg.gravity))
+        self.up = -np.asarray(cfg.gravity, float) / g_norm if g_norm > 0 else np.array([0.0, 0.0, 1.0])
+        self.lowest_height = float(min((fluid @ self.up).min(initial=np.inf), (pts @ self.up).min(initial=np.inf)))
+        if not np.isfinite(self.lowest_height):
+            self.lowest_height = 0.0
         self.expected_speed = max([expected_speed(fluid, vel, self.lowest_point, cfg.gravity)] +
                                   [expected_speed(np.array([b.position]), np.array([b.linear_velocity]),
                                                   self.lowest_point, cfg.gravity) for b in builder.bodies])

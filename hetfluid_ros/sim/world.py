@@ -50,6 +50,9 @@ class World:
     by default :meth:`runaway_speed`; a body non-finite or above 1000 m/s) is rolled back and retried
     with half the time step, stopping early once a retry diverges again; after ``max_retries``
     cuts it raises SimulationDiverged naming the particles, where they are, and what to change.
+    Explicit Euler (the paper's integrator) gains energy on SPH: with it, a frame that ends with
+    more mechanical energy than ``energy_gain_tolerance`` above the value after the last scene
+    edit also counts as diverged, so it is retried at a smaller dt or stops with the reason.
     Bodies are added and removed between frames (:meth:`add_body`).
 
     Args:
@@ -62,6 +65,7 @@ class World:
     """
 
     max_retries = 4  # dt/16: a frame that still diverges is a real instability
+    energy_gain_tolerance = 0.02  # explicit Euler: fraction of mechanical energy a run may gain
     retry_check_every = 32  # substeps between divergence checks while retrying (abort early)
 
     def __init__(self, model: Model, *, max_spheres_per_body: int = 20000, broad_phase=None,
@@ -84,6 +88,7 @@ class World:
         self._last_speed = float(np.linalg.norm(model.initial_fluid_velocities, axis=1).max(initial=0.0))
         self._last_speed_all = self._last_speed  # incl. particles with no neighbours [m/s]
         self._last_accel = float(np.linalg.norm(model.config.gravity))
+        self._energy_ref: float | None = None  # [J] after the last edit (explicit Euler guard)
         self._frame_info: dict = {}
         for spec in getattr(model, "initial_bodies", ()):
             self.add_body(spec)
@@ -119,16 +124,20 @@ class World:
         self._sync_boundary()
         self._adapt_sound_speed()
         self.solver.speed_limit = self.runaway_speed()
+        guard_energy = self.model.config.integrator == "explicit_euler"
+        if guard_energy and self._energy_ref is None:
+            self._energy_ref = self.mechanical_energy()
         while True:
             self._snapshot.copy_from(self.state)
             body_snapshot = rigid.snapshot()
             self.solver.reset_monitors()
             substeps, dt, bad_bodies, info = self._advance(frame_dt, check=retries > 0)
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0
-            if bad == 0 and bad_bodies == 0:
+            gain = self._energy_gain() if guard_energy and bad == 0 and bad_bodies == 0 else 0.0
+            if bad == 0 and bad_bodies == 0 and gain <= self.energy_gain_tolerance:
                 break
             if retries == self.max_retries:
-                raise SimulationDiverged(self._divergence_message(bad_bodies, retries, dt))
+                raise SimulationDiverged(self._divergence_message(bad_bodies, retries, dt, gain))
             retries += 1
             self.state.copy_from(self._snapshot)
             rigid.restore(body_snapshot)
@@ -176,7 +185,26 @@ class World:
             return self.model.max_speed
         return RUNAWAY_FACTOR * max(self.model.sound_speed, self.plausible_speed())
 
-    def _divergence_message(self, bad_bodies: int, cuts: int, dt: float) -> str:
+    def mechanical_energy(self) -> float:
+        """Kinetic (incl. rotation) plus potential energy [J] of fluid and dynamic bodies,
+        potential measured from the scene's lowest point."""
+        m, a = self.model, self.rigid.arrays
+        energy = self.solver.mechanical_energy(self.state)
+        if a.n:
+            from .rigid.bodies import quat_to_matrix_np
+
+            r = quat_to_matrix_np(a.q)
+            w_body = np.einsum("nji,nj->ni", r, a.w)
+            energy += float(0.5 * (a.mass * (a.v * a.v).sum(axis=1)).sum()
+                            + 0.5 * np.einsum("ni,nij,nj->", w_body, a.inertia, w_body)
+                            + (a.mass * float(np.linalg.norm(m.config.gravity)) * (a.x @ m.up - m.lowest_height)).sum())
+        return energy
+
+    def _energy_gain(self) -> float:
+        """Relative rise of the mechanical energy since the last edit (0 if it fell)."""
+        return max(0.0, (self.mechanical_energy() - self._energy_ref) / max(abs(self._energy_ref), 1e-12))
+
+    def _divergence_message(self, bad_bodies: int, cuts: int, dt: float, gain: float = 0.0) -> str:
         cfg = self.model.config
         parts = [f"frame {self.frame} (t = {self.time:.4g} s) diverged after {cuts} dt cuts (dt {dt:.3g} s):"]
         idx = self.solver.runaway_particles() if self.state.count else np.zeros(0, int)
@@ -188,6 +216,9 @@ class World:
             parts.append(f"{len(idx)} fluid particles non-finite or faster than {self.solver.speed_limit:.3g} m/s{where};")
         if bad_bodies:
             parts.append(f"{bad_bodies} bodies non-finite or faster than {self.rigid.speed_limit:.3g} m/s;")
+        if gain > self.energy_gain_tolerance:
+            parts.append(f"the mechanical energy rose {100 * gain:.1f}% since the last scene edit, which explicit "
+                         "Euler does on SPH at this dt: use integrator symplectic_euler, or a smaller cfl;")
         parts.append(f"try a smaller cfl (now {cfg.cfl:g}), a higher viscosity (now {cfg.viscosity:g} Pa s), "
                      f"a lower max_mach (now {cfg.max_mach:g}) for fast impacts, or a softer contact_stiffness "
                      f"(now {cfg.contact_stiffness:g} N/m) for bodies")
@@ -280,16 +311,19 @@ class World:
             self.budget.check_bodies(f"body {name!r}", len(self.rigid.records) + 1)
         self.budget.check_memory(f"body {name!r}", SPHERE_BYTES * self.max_spheres_per_body, 0, self.model.device)
         self.rigid.add(spec)
+        self._energy_ref = None
         m = self.model
         self.expected_speed = max(self.expected_speed, expected_speed(
             np.array([spec.position], float), np.array([spec.linear_velocity], float), m.lowest_point, m.config.gravity))
 
     def remove_body(self, name: str) -> bool:
         """Remove a body (dynamic or static); False if there is none of that name."""
+        self._energy_ref = None
         return self.rigid.remove(name)
 
     def clear_bodies(self) -> int:
         """Remove every dynamic body; returns how many were removed (static bodies stay)."""
+        self._energy_ref = None
         return self.rigid.clear_dynamic()
 
     def body_names(self) -> list[str]:
@@ -364,6 +398,7 @@ class World:
         self.time, self.frame, self.substeps_total, self.dt_scale = 0.0, 0, 0, 1.0
 
     def _replace_state(self, positions, velocities, refresh: bool = True) -> None:
+        self._energy_ref = None
         self.state = State.from_numpy(positions, velocities, self.model.device)
         self._snapshot = State(self.state.count, self.model.device)
         if refresh:
