@@ -24,6 +24,7 @@ from ..sim.rigid.spec import BodySpec
 from ..sim.world import SimulationDiverged, World
 
 SPACING = 0.02  # fluid spacing [m]; body spheres get radius SPACING / 2
+CORNER_DOWN = tuple(np.array([0.28, 0.36, 0.0, 0.89]) / np.linalg.norm([0.28, 0.36, 0.0, 0.89]))  # xyzw
 
 
 def _world(device: str, gravity=(0.0, 0.0, -9.81), tank=None, wall=None, sleep_time=0.0, **params) -> World:
@@ -102,8 +103,10 @@ def _result(run: dict, **figures) -> dict:
 
 
 # -- cases ----------------------------------------------------------------------------------------
-def case_floor_impact(device: str = "cpu", speed: float = 30.0, size: float = 0.1, duration: float = 0.3) -> dict:
-    """A 0.1 m box (500 kg/m^3, 125 spheres) hits the floor at ``speed`` [m/s].
+def case_floor_impact(device: str = "cpu", speed: float = 30.0, size: float = 0.1, duration: float = 0.3,
+                      orientation=(0.0, 0.0, 0.0, 1.0)) -> dict:
+    """A 0.1 m box (500 kg/m^3, 125 spheres) hits the floor at ``speed`` [m/s], flat (default) or
+    turned by ``orientation`` (xyzw; e.g. CORNER_DOWN lands on one corner).
 
     escaped: spheres whose centre ended below the floor's first sample layer (z < -r);
     energy_drift: (E_end - E_0) / E_0 of the body, E = kinetic + potential (<= 0: no gain);
@@ -111,7 +114,7 @@ def case_floor_impact(device: str = "cpu", speed: float = 30.0, size: float = 0.
     """
     world = _world(device)
     r = 0.5 * SPACING
-    world.add_body(BodySpec("box", "box", (size,) * 3, position=(0.0, 0.0, 0.5 * size + 2 * r),
+    world.add_body(BodySpec("box", "box", (size,) * 3, position=(0.0, 0.0, size + 2 * r), orientation=orientation,
                             linear_velocity=(0.0, 0.0, -speed), density=500.0))
     probe = PenetrationProbe(world)
     e0 = sum(body_energy(world))
@@ -161,8 +164,8 @@ def case_spawn_in_floor(device: str = "cpu", depth: float = 0.03, duration: floa
 
 
 def case_overlapping_spawn(device: str = "cpu", count: int = 10, spread: float = 0.05, duration: float = 0.5,
-                           seed: int = 0) -> dict:
-    """``count`` 0.1 m boxes spawned at rest within ``spread`` [m] of one point, randomly turned, no gravity.
+                           seed: int = 0, size: float = 0.1) -> dict:
+    """``count`` boxes (``size`` [m]) spawned at rest within ``spread`` [m] of one point, randomly turned, no gravity.
 
     cap [m/s]: max_separation_speed; max_speed must stay <= cap; energy_drift: peak kinetic
     energy over the cap's allowance sum(M cap^2 / 2) (<= 1: no energy beyond the cap);
@@ -172,9 +175,8 @@ def case_overlapping_spawn(device: str = "cpu", count: int = 10, spread: float =
     rng = np.random.default_rng(seed)
     for i in range(count):
         q = rng.normal(size=4)
-        world.add_body(BodySpec(f"b{i}", "box", (0.1, 0.1, 0.1), position=tuple(rng.uniform(-spread, spread, 3)
-                                                                               + (0.0, 0.0, 1.0)),
-                                orientation=tuple(q / np.linalg.norm(q))))
+        world.add_body(BodySpec(f"b{i}", "box", (size,) * 3, orientation=tuple(q / np.linalg.norm(q)),
+                                position=tuple(rng.uniform(-spread, spread, 3) + (0.0, 0.0, 1.0))))
     a = world.rigid.pack()
     flagged = int(a.separating.sum())
     cap = world.model.config.max_separation_speed
@@ -226,6 +228,7 @@ def case_pile(device: str = "cpu", side: int = 7, box: float = 0.06, duration: f
 
 CASES = {"floor_impact_30": lambda device="cpu": case_floor_impact(device, 30.0),
          "floor_impact_50": lambda device="cpu": case_floor_impact(device, 50.0),
+         "corner_impact_50": lambda device="cpu": case_floor_impact(device, 50.0, orientation=CORNER_DOWN),
          "wall_impact_50": case_wall_impact, "spawn_in_floor": case_spawn_in_floor,
          "overlapping_spawn": case_overlapping_spawn, "pile_343": case_pile}
 

@@ -41,7 +41,8 @@ from __future__ import annotations
 import warp as wp
 
 TANGENT_STIFFNESS = 2.0 / 7.0  # k_t / k_n: tangential and normal contact oscillations of a sphere alike
-FRICTION_SLOTS = 8  # tangential spring histories per sphere (a lattice sphere has <= 4 floor partners)
+FRICTION_SLOTS = 8  # contact histories per sphere (a lattice sphere has <= 4 floor partners)
+PAIR_STIFFNESS_LIMIT = 16.0  # a contact may stiffen to this times its bodies' k (>= 5 substeps per contact)
 
 
 @wp.func
@@ -61,6 +62,15 @@ def restitution_zeta(e: float):
     """Damping ratio of a linear spring-dashpot with restitution e in (0, 1]."""
     le = wp.log(e)
     return -le / wp.sqrt(3.14159265358979 * 3.14159265358979 + le * le)
+
+
+@wp.func
+def contact_velocity(n: wp.vec3, delta: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3, vj: wp.vec3,
+                     wj: wp.vec3):
+    """Velocity [m/s] of sphere i's surface relative to sphere j's at the middle of their overlap."""
+    vci = vi + wp.cross(wi, (-(ri - 0.5 * delta)) * n)
+    vcj = vj + wp.cross(wj, (rj - 0.5 * delta) * n)
+    return vci - vcj
 
 
 @wp.func
@@ -93,11 +103,7 @@ def dem_pair_force_sticky(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.
     if delta <= 0.0 or dist <= 0.0:
         return wp.vec3(0.0), wp.vec3(0.0)
     n = d / dist
-    ai = ri - 0.5 * delta  # centre -> contact point distances
-    aj = rj - 0.5 * delta
-    vci = vi + wp.cross(wi, (-ai) * n)
-    vcj = vj + wp.cross(wj, aj * n)
-    v_rel = vci - vcj
+    v_rel = contact_velocity(n, delta, ri, rj, vi, wi, vj, wj)
     vn = wp.dot(v_rel, n)
     root = wp.sqrt(k * m_eff)
     c = 2.0 * restitution_zeta(e) * root
@@ -145,26 +151,40 @@ def find_slot(keys: wp.array(dtype=int), stamps: wp.array(dtype=int), base: int,
 @wp.func
 def sticky_pair(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3, vj: wp.vec3,
                 wj: wp.vec3, m_eff: float, k: float, e: float, mu: float, max_sep: float, inv_dt: float,
-                keys: wp.array(dtype=int), stamps: wp.array(dtype=int), stretch: wp.array(dtype=wp.vec3),
-                base: int, key: int, step: int):
-    """Uncapped pair force [N] on sphere i with its tangential spring kept in sphere i's history
-    slots (``key`` names the partner); without a free slot the friction is viscous."""
+                body_mass: float, impact_overlap: float, keys: wp.array(dtype=int), stamps: wp.array(dtype=int),
+                stretch: wp.array(dtype=wp.vec3), touch_k: wp.array(dtype=float), base: int, key: int, step: int):
+    """Uncapped pair force [N] on sphere i with its contact history kept in sphere i's slots
+    (``key`` names the partner): the tangential spring, and the stiffness this contact asked for
+    when it began, ``body_mass (v_approach / (impact_overlap r))^2`` [N/m] (one sphere stopping
+    the whole body, or the pair's reduced body mass: an edge or corner hit). The pair uses that
+    stiffness between k (the bodies' own, sized for a face hit) and ``PAIR_STIFFNESS_LIMIT`` k
+    (at most 4x the contact frequency the substep was chosen for). Without a free slot the
+    friction is viscous and k is used."""
     found, free = find_slot(keys, stamps, base, key, step)
     slot = found
     if slot < 0:
         slot = free
     xi_old = wp.vec3(0.0)
+    wanted = float(0.0)
     if found >= 0:
         xi_old = stretch[found]
+        wanted = touch_k[found]
+    elif slot >= 0:  # the contact begins: the stiffness that stops it in time
+        n = d / dist
+        approach = wp.max(-wp.dot(contact_velocity(n, (ri + rj) - dist, ri, rj, vi, wi, vj, wj), n), 0.0)
+        stop = approach / (impact_overlap * wp.min(ri, rj))
+        wanted = body_mass * stop * stop
+    k_pair = wp.max(k, wp.min(wanted, PAIR_STIFFNESS_LIMIT * k))
     sticky = int(0)
     if slot >= 0:
         sticky = 1
-    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, k, e, mu, 0.0, max_sep, inv_dt,
+    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, k_pair, e, mu, 0.0, max_sep, inv_dt,
                                   xi_old, sticky)
     if slot >= 0:
         keys[slot] = key
         stamps[slot] = step
         stretch[slot] = xi
+        touch_k[slot] = wanted
     return f
 
 
@@ -229,22 +249,25 @@ def compute_sphere_contacts(
         sphere_body: wp.array(dtype=int), sphere_w: wp.array(dtype=wp.vec3), body_radius: wp.array(dtype=float),
         body_sphere_mass: wp.array(dtype=float), body_restitution: wp.array(dtype=float),
         body_friction: wp.array(dtype=float), body_stiffness: wp.array(dtype=float),
-        body_point_mass: wp.array(dtype=float), body_separating: wp.array(dtype=int),
+        body_mass: wp.array(dtype=float), body_point_mass: wp.array(dtype=float), body_separating: wp.array(dtype=int),
         body_overlap_pairs: wp.array(dtype=int), rigid_reach: float, max_sep: float, inv_dt: float,
         static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
         has_static: int, static_reach: float,
         fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
         has_fluid: int, fluid_radius: float, fluid_mass: float, fluid_omega2: float,
         sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int), slot_stamp: wp.array(dtype=int),
-        slot_stretch: wp.array(dtype=wp.vec3), step: int,
+        slot_stretch: wp.array(dtype=wp.vec3), slot_touch_k: wp.array(dtype=float), impact_overlap: float,
+        step: int,
         force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
     """Contact force [N] and torque about the sphere centre [N m] on each active sphere.
 
-    body_stiffness: k per body [N/m]; body_point_mass [kg] (module docstring); body_separating: 1 for a body spawned
+    body_stiffness: k per body [N/m]; body_mass, body_point_mass [kg] (module docstring); body_separating: 1 for a body spawned
     overlapping another (its body-body pairs get the separation cap); body_overlap_pairs: n per
     body (read only for capped pairs). sphere_global: each sphere's index among all dynamic
-    spheres, which keys its FRICTION_SLOTS tangential spring slots (slot_key: partner, global
-    sphere index or -1 - static index; slot_stamp: substep ``step`` of the last write).
+    spheres, which keys its FRICTION_SLOTS contact history slots (slot_key: partner, global
+    sphere index or -1 - static index; slot_stamp: substep ``step`` of the last write;
+    slot_stretch: tangential spring [m]; slot_touch_k: stiffness asked for at first touch [N/m],
+    for an overlap of ``impact_overlap`` sphere radii).
     Pair forces are float32 and exact negatives of their
     mirror; they are summed in float64 so that the per-body totals cancel to float64 rounding
     (momentum conservation)."""
@@ -287,8 +310,11 @@ def compute_sphere_contacts(
                     fij = dem_pair_force(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij,
                                          cap_mass, max_sep, inv_dt)
                 else:
+                    big_i = body_mass[b]
+                    big_j = body_mass[bj]
                     fij = sticky_pair(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij, max_sep,
-                                      inv_dt, slot_key, slot_stamp, slot_stretch, base, sphere_global[j], step)
+                                      inv_dt, big_i * big_j / (big_i + big_j), impact_overlap, slot_key, slot_stamp, slot_stretch,
+                                      slot_touch_k, base, sphere_global[j], step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_static:
@@ -299,7 +325,8 @@ def compute_sphere_contacts(
             rj = static_r[j]
             if dist < ri + rj and dist > 0.0:
                 fij = sticky_pair(d, dist, ri, rj, vi, wi, zero, zero, mi, ki, ei, mui, max_sep, inv_dt,
-                                  slot_key, slot_stamp, slot_stretch, base, -1 - j, step)
+                                  body_mass[b], impact_overlap, slot_key, slot_stamp, slot_stretch, slot_touch_k,
+                                  base, -1 - j, step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_fluid:

@@ -15,7 +15,7 @@ trajectories are the same because a free body gets exactly zero contact force on
 Contact stiffness and step follow the body speeds (:meth:`RigidSolver.contact_stiffness`):
 each window, a touching body's k is raised from ``contact_stiffness`` so that its fastest
 sphere, carrying the body mass of one face (M / N^(2/3)), stops within ``IMPACT_OVERLAP`` sphere
-radii; the contact substep is then ``t_c / contact_steps`` of the stiffest, lightest pair and
+radii (a contact that begins on an edge or corner stiffens itself further, :mod:`..contact`); the contact substep is then ``t_c / contact_steps`` of the stiffest, lightest pair and
 short enough that no sphere travels more than ``SUBSTEP_TRAVEL`` radii per substep. A spring
 with that k stops a fast body before its spheres pass a wall's first sample layer, which a
 fixed k cannot at every speed (the stopping depth grows with v sqrt(M / k)).
@@ -60,7 +60,7 @@ from .spec import BodySpec
 
 STATIC_BOX_CELLS = 2.0  # static AABBs: contact points grouped in cubes of this many kernel radii
 MIN_SPEED_LIMIT = 1000.0  # [m/s] a body faster than max(this, model.max_speed) counts as diverged
-IMPACT_OVERLAP = 0.25  # an impact at the body's current speed stops within this [sphere radii]
+IMPACT_OVERLAP = 0.5  # an impact at the body's current speed stops within this [sphere radii]
 SUBSTEP_TRAVEL = 0.25  # no sphere of a touching body moves more than this per contact substep [radii]
 STIFFNESS_HOLD = 4.0  # a raised contact k lasts at least this many face contact times pi sqrt(M_face / k)
 SPAWN_OVERLAP = 0.05  # static overlap at spawn [radii] beyond which a body is moved out
@@ -212,8 +212,10 @@ class RigidSolver:
         radius = shape.spheres.radius
         x, q, _, _ = initial_state(spec, shape)
         centers = x + rotate_np(np.repeat(q[None], shape.spheres.sphere_count, 0), np.asarray(shape.spheres.centers))
-        clearance = StaticClearance(self.static_hash, self.static_x, self.static_r, self.static_reach, self.device)
-        normals = [s.params["normal"] for s in self.model.statics if s.kind == "plane"]
+        boxes = [(o.params["lo"], o.params["hi"]) for o in self.model.statics if o.kind == "box"]
+        clearance = StaticClearance(self.static_hash, self.static_x, self.static_r, self.static_reach, self.device,
+                                    boxes)
+        normals = [o.params["normal"] for o in self.model.statics if o.kind == "plane"]
         max_shift = 2.0 * shape.bound_radius + 2.0 * self.model.h
         shift = clearance.push_out(centers, radius, SPAWN_OVERLAP * radius, max_shift, normals)
         if shift is None:
@@ -246,6 +248,7 @@ class RigidSolver:
             self.slot_key = wp.zeros(slots, dtype=int)
             self.slot_stamp = wp.full(slots, -2, dtype=int)  # older than any "previous substep"
             self.slot_stretch = wp.zeros(slots, dtype=wp.vec3)
+            self.slot_touch_k = wp.zeros(slots, dtype=float)
         self.contact_step = 0
 
     def _rebuild_static(self) -> None:
@@ -409,8 +412,10 @@ class RigidSolver:
 
         ``contact_stiffness``, raised so that the body's fastest sphere, stopped by the springs
         of one face (N^(2/3) of its N spheres carrying M / N^(2/3) each), overlaps by at most
-        ``IMPACT_OVERLAP`` radii: k >= (M / N^(2/3)) (v / (IMPACT_OVERLAP r))^2. Restitution does
-        not change with k; the contact time does (t_c ~ 1/sqrt(k)). A raised k is held for
+        ``IMPACT_OVERLAP`` radii: k >= (M / N^(2/3)) (v / (IMPACT_OVERLAP r))^2. A contact that
+        begins on fewer spheres (an edge or corner first) stiffens itself further, up to
+        ``PAIR_STIFFNESS_LIMIT`` times this (:func:`..contact.sticky_pair`). Restitution does not
+        change with k; the contact time does (t_c ~ 1/sqrt(k)). A raised k is held for
         ``STIFFNESS_HOLD`` face contact times, so it does not drop in mid-impact (a body is slow
         at its deepest overlap) and lose the stored spring energy."""
         a = self.arrays
@@ -465,6 +470,7 @@ class RigidSolver:
         self.b_friction = buf.put("b_friction", a.friction[active].astype(np.float32), float)
         self.b_stiffness = buf.put("b_stiffness", a.stiffness[active].astype(np.float32), float)
         self.b_point_mass = buf.put("b_point_mass", a.point_mass[active].astype(np.float32), float)
+        self.b_mass = buf.put("b_mass", a.mass[active].astype(np.float32), float)
         self.any_separating = bool(a.separating[active].any())
         self.b_separating = buf.put("b_separating", a.separating[active].astype(i32), int)
         self.b_overlap_pairs = buf.get("b_overlap_pairs", k, int)
@@ -550,12 +556,12 @@ class RigidSolver:
                 self._count_overlaps()
             wp.launch(compute_sphere_contacts, self.sphere_total,
                       [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_sphere_mass,
-                       self.b_restitution, self.b_friction, self.b_stiffness, self.b_point_mass, self.b_separating,
+                       self.b_restitution, self.b_friction, self.b_stiffness, self.b_mass, self.b_point_mass, self.b_separating,
                        self.b_overlap_pairs, self.rigid_reach, cfg.max_separation_speed, 1.0 / dt,
                        self.static_hash.id if has_static else self.rigid_hash.id, self.static_x, self.static_r,
                        has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing, m.particle_mass,
                        self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp, self.slot_stretch,
-                       self.contact_step, self.s_force, self.s_torque], device=d)
+                       self.slot_touch_k, IMPACT_OVERLAP, self.contact_step, self.s_force, self.s_torque], device=d)
             self.contact_step += 1
         if self.sample_total:
             if has_fluid:
