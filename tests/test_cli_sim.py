@@ -78,3 +78,18 @@ def test_unheld_fluid_warns_and_runs(tmp_path, capsys):
 def test_budget_flags_reach_the_world(scene, capsys):
     code, _, err = _run(["--scene", scene, "--device", "cpu", "--steps", "1", "--max-particles", "100"], capsys)
     assert code == 2 and "max_particles=100" in err
+
+
+def test_a_diverged_run_still_writes_its_json(scene, tmp_path, capsys):
+    """A 1 mm/s runaway limit makes the first frame diverge: exit 3, one error line, and the
+    summary says how far the run got and why it stopped."""
+    import json
+
+    summary = tmp_path / "run.json"
+    code, _, err = _run(["--scene", scene, "--steps", "5", "--quiet", "--set", "max_speed=0.001",
+                         "--json", str(summary)], capsys)
+    assert code == 3
+    assert "error: frame 0" in err and "fluid particles" in err
+    data = json.loads(summary.read_text())
+    assert data["outcome"] == "diverged" and "fluid particles" in data["error"]
+    assert data["simulated_time"] == 0.0

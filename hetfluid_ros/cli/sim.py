@@ -117,6 +117,7 @@ def main(argv=None) -> int:
           f"on {device}, {frames} frames of {frame_dt * 1e3:.2f} ms")
     t0 = time.perf_counter()
     body_load = BodyLoad()
+    failure = None
     try:
         for k in range(frames):
             stats = world.step_frame()
@@ -129,8 +130,7 @@ def main(argv=None) -> int:
                       f"substeps={stats.substeps}  vmax={stats.max_speed:.2f}m/s  wall={elapsed:.1f}s",
                       end="", flush=True)
     except SimulationDiverged as exc:
-        print(f"\n{PROG}: error: {exc}", file=sys.stderr)
-        return 3
+        failure = str(exc)
     finally:
         if recording is not None:
             recording.close()
@@ -142,16 +142,20 @@ def main(argv=None) -> int:
         "particle_steps_per_second": world.substeps_total * model.fluid_count / wall,
         "bodies": len(world.body_names()),
         **body_load.summary(),
+        "outcome": "diverged" if failure else "completed", "error": failure,
     }
-    print(f"\ndone: {summary['steps']} substeps, {world.time:.3f} s simulated in {wall:.2f} s wall "
-          f"({summary['steps_per_second']:.1f} steps/s, {summary['particle_steps_per_second'] / 1e6:.3f} M particle-steps/s)")
-    if args.json:
+    if failure:
+        print(f"\n{PROG}: error: {failure}", file=sys.stderr)
+    else:
+        print(f"\ndone: {summary['steps']} substeps, {world.time:.3f} s simulated in {wall:.2f} s wall "
+              f"({summary['steps_per_second']:.1f} steps/s, {summary['particle_steps_per_second'] / 1e6:.3f} M particle-steps/s)")
+    if args.json:  # also after a divergence: the summary says how far the run got and why it stopped
         try:
             _write_json(args.json, summary)
         except OSError as exc:
             return _error(f"--json {args.json}: {exc.strerror or exc}")
         print(f"summary written to {args.json}")
-    return 0
+    return 3 if failure else 0
 
 
 class BodyLoad:
