@@ -152,3 +152,28 @@ def test_explicit_euler_is_guarded_against_energy_gain():
         assert world.mechanical_energy() <= e0 * (1 + World.energy_gain_tolerance)
     assert retried > 0  # the guard had work to do: unguarded, this run gains energy
     assert count_escaped(world, scene.static[0]) == 0
+
+
+def test_a_scene_far_from_the_origin_behaves_like_one_at_it():
+    """At 1e5 m float32 spacing is 8 mm (0.5 dx here): the scene runs in a local frame, so the
+    dam-break front and the energy match the same scene at the origin; bodies round-trip."""
+    from hetfluid_ros.bench.validate import surge_front
+
+    def run(offset):
+        o = np.array([offset, 0.0, 0.0])
+        b = ModelBuilder(SolverConfig(spacing=0.0146, viscosity=0.5))
+        b.add_fluid_box(o, o + (0.146, 0.0487, 0.292))
+        b.add_tank(o, o + (0.584, 0.0487, 0.438))
+        world = World(b.finalize("cpu"))
+        world.add_body(BodySpec("ball", "sphere", (0.02,), position=tuple(o + (0.4, 0.025, 0.3)), density=500))
+        while world.time < 0.2:
+            world.step_frame()
+        return world, surge_front(world.positions().astype(np.float64) - o), world.mechanical_energy()
+
+    near, front0, energy0 = run(0.0)
+    far, front, energy = run(1e5)
+    assert not near.model.origin.any() and far.model.origin[0] == pytest.approx(1e5, abs=1.0)
+    assert abs(front - front0) < far.model.config.spacing
+    assert energy == pytest.approx(energy0, rel=0.01)
+    assert far.body_poses()[1][0] - near.body_poses()[1][0] == pytest.approx((1e5, 0.0, 0.0), abs=1e-3)
+    assert far.body_specs()[0].position == pytest.approx((1e5 + 0.4, 0.025, 0.3))

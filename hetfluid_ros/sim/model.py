@@ -23,6 +23,9 @@ from .state import State
 EOS_TAIT = 0
 EOS_MUELLER = 1
 STANDARD_GRAVITY = 9.81  # [m/s^2]
+# a scene whose centre is farther than this from the world origin is simulated in a local frame
+# centred on it: float32 spacing at 1e5 m is 8 mm, so far scenes would lose their lattice
+FAR_FROM_ORIGIN = 1000.0  # [m]
 
 
 @dataclass
@@ -152,10 +155,14 @@ class Model:
 
         fluid = np.concatenate(builder.fluid_positions) if builder.fluid_positions else np.zeros((0, 3))
         vel = np.concatenate(builder.fluid_velocities) if builder.fluid_velocities else np.zeros((0, 3))
-        self.initial_fluid_positions = fluid
+        pts = np.concatenate(builder._static_points) if builder._static_points else np.zeros((0, 3))
+        # device data lives in a frame at `origin` (float64, world frame [m]); the World converts at its API
+        self.origin = scene_origin([fluid, pts, np.array([b.position for b in builder.bodies]).reshape(-1, 3)],
+                                   cfg.spacing)
+        fluid, pts = fluid - self.origin, pts - self.origin
+        self.initial_fluid_positions = fluid  # local frame
         self.initial_fluid_velocities = vel
         self.fluid_height = float(fluid[:, 2].max() - fluid[:, 2].min() + cfg.spacing) if len(fluid) else 0.0
-        pts = np.concatenate(builder._static_points) if builder._static_points else np.zeros((0, 3))
 
         # weak or zero gravity still needs a stiff EOS: scale by at least standard gravity
         g = max(float(np.linalg.norm(cfg.gravity)), STANDARD_GRAVITY)
@@ -168,7 +175,7 @@ class Model:
         if not np.isfinite(self.lowest_height):
             self.lowest_height = 0.0
         self.expected_speed = max([expected_speed(fluid, vel, self.lowest_point, cfg.gravity)] +
-                                  [expected_speed(np.array([b.position]), np.array([b.linear_velocity]),
+                                  [expected_speed(np.array([b.position]) - self.origin, np.array([b.linear_velocity]),
                                                   self.lowest_point, cfg.gravity) for b in builder.bodies])
         self.eos = EOS_TAIT if cfg.eos == "tait" else EOS_MUELLER
         if self.eos == EOS_MUELLER:
@@ -181,8 +188,8 @@ class Model:
         self.max_speed = cfg.max_speed  # fixed runaway limit [m/s]; 0 = automatic (World.runaway_speed)
 
         self.statics = list(builder.statics)
-        self.initial_bodies = tuple(builder.bodies)
-        self.boundary_positions_host = pts
+        self.initial_bodies = tuple(builder.bodies)  # world frame
+        self.boundary_positions_host = pts  # local frame
         self.boundary_count = len(pts)
         with wp.ScopedDevice(self.device):
             self.boundary_positions = wp.array(pts.astype(np.float32), dtype=wp.vec3)
@@ -196,7 +203,8 @@ class Model:
             psi = np.where(lattice, self.particle_mass, psi.numpy())
             self.boundary_psi = wp.array(psi.astype(np.float32), dtype=float)
             planes = builder._static_planes
-            self.wall_point = wp.array(_stack([p[0] for p in planes], (0, 3)).astype(np.float32), dtype=wp.vec3)
+            self.wall_point = wp.array((_stack([p[0] for p in planes], (0, 3)) - self.origin).astype(np.float32),
+                                       dtype=wp.vec3)
             self.wall_normal = wp.array(_stack([p[1] for p in planes], (0, 3)).astype(np.float32), dtype=wp.vec3)
             self.wall_thickness = wp.array(_stack([p[2] for p in planes], (0,)).astype(np.float32), dtype=float)
 
@@ -212,6 +220,16 @@ class Model:
             if s.name == name:
                 return slice(s.first, s.first + s.count)
         raise KeyError(f"no static object named {name!r}")
+
+
+def scene_origin(point_sets: list, spacing: float) -> np.ndarray:
+    """Origin [m] of the local frame: zero for scenes near the world origin (so they run exactly
+    as before), else the centre of everything in the scene, on the fluid lattice."""
+    pts = np.concatenate([p for p in point_sets if len(p)] or [np.zeros((1, 3))])
+    center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    if np.abs(center).max() <= FAR_FROM_ORIGIN:
+        return np.zeros(3)
+    return np.round(center / spacing) * spacing
 
 
 def _stack(parts: list, empty_shape: tuple) -> np.ndarray:

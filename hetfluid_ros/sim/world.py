@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -288,7 +289,7 @@ class World:
         if self.rigid.carve_pending:
             names, self.rigid.carve_pending = self.rigid.carve_pending, []
             if self.state.count:
-                x = self.positions()
+                x = self._local_positions()
                 keep = ~self.rigid.inside(x.astype(np.float64), names)
                 if not keep.all():
                     self._replace_state(x[keep], self.velocities()[keep], refresh=False)
@@ -310,11 +311,23 @@ class World:
         if name not in self.rigid.records:  # replacing a body does not add one
             self.budget.check_bodies(f"body {name!r}", len(self.rigid.records) + 1)
         self.budget.check_memory(f"body {name!r}", SPHERE_BYTES * self.max_spheres_per_body, 0, self.model.device)
-        self.rigid.add(spec)
+        local = self._to_local(spec)
+        self.rigid.add(local)
         self._energy_ref = None
         m = self.model
         self.expected_speed = max(self.expected_speed, expected_speed(
-            np.array([spec.position], float), np.array([spec.linear_velocity], float), m.lowest_point, m.config.gravity))
+            np.array([local.position], float), np.array([spec.linear_velocity], float), m.lowest_point, m.config.gravity))
+
+    def _to_local(self, spec: BodySpec) -> BodySpec:
+        """The spec in the model's local frame (a copy), or the spec itself near the world origin."""
+        if not isinstance(spec, BodySpec) or not self.model.origin.any():
+            return spec
+        return dataclasses.replace(spec, position=tuple(np.asarray(spec.position) - self.model.origin))
+
+    def _to_world(self, spec: BodySpec) -> BodySpec:
+        if not self.model.origin.any():
+            return spec
+        return dataclasses.replace(spec, position=tuple(np.asarray(spec.position) + self.model.origin))
 
     def remove_body(self, name: str) -> bool:
         """Remove a body (dynamic or static); False if there is none of that name."""
@@ -332,7 +345,7 @@ class World:
 
     def body_specs(self) -> list[BodySpec]:
         """The specs of all bodies, in :meth:`body_names` order (as added, not the current state)."""
-        return [spec for spec, _ in self.rigid.records.values()]
+        return [self._to_world(spec) for spec, _ in self.rigid.records.values()]
 
     def body_poses(self) -> tuple[list[str], np.ndarray, np.ndarray]:
         """(names, positions (n,3) float64 [m], quaternions (n,4) float64 xyzw).
@@ -340,7 +353,8 @@ class World:
         The position is that of the body-frame origin, i.e. the point the spec's ``position``
         named (the source mesh/primitive origin), not the centre of mass.
         """
-        return self.rigid.origin_poses()
+        names, pos, quat = self.rigid.origin_poses()
+        return names, pos + self.model.origin, quat
 
     def body_velocities(self) -> tuple[np.ndarray, np.ndarray]:
         """(linear (n,3) [m/s] of the centre of mass, angular (n,3) [rad/s] world frame), float64."""
@@ -356,7 +370,8 @@ class World:
 
     def rigid_sphere_positions(self) -> np.ndarray:
         """World centres (m,3) float32 [m] of all body spheres, bodies in :meth:`body_names` order."""
-        return self.rigid.sphere_positions()
+        x = self.rigid.sphere_positions()
+        return x.astype(np.float64) + self.model.origin if self.model.origin.any() else x
 
     def last_frame_info(self) -> dict:
         """Diagnostics of the last frame: active_bodies (per substep; the broad phase runs once a
@@ -377,6 +392,7 @@ class World:
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValueError("fluid box: lo and hi must be 3 finite numbers each")
+        lo, hi = lo - self.model.origin, hi - self.model.origin
         if np.any(hi <= lo):
             raise ValueError(f"fluid box: hi {hi.tolist()} must exceed lo {lo.tolist()} on every axis")
         self.budget.check_fluid_box(f"fluid box {lo.tolist()}..{hi.tolist()}", lo, hi, self.model.config.spacing,
@@ -385,7 +401,7 @@ class World:
         vel = np.broadcast_to(np.asarray(velocity, float), pts.shape)
         self.expected_speed = max(self.expected_speed, expected_speed(pts, vel, self.model.lowest_point,
                                                                       self.model.config.gravity))
-        self._replace_state(np.concatenate([self.positions(), pts]), np.concatenate([self.velocities(), vel]))
+        self._replace_state(np.concatenate([self._local_positions(), pts]), np.concatenate([self.velocities(), vel]))
         return len(pts)
 
     def reset(self) -> None:
@@ -393,7 +409,7 @@ class World:
         for name in list(self.rigid.records):
             self.rigid.remove(name)
         for spec in getattr(self.model, "initial_bodies", ()):
-            self.rigid.add(spec)
+            self.rigid.add(self._to_local(spec))
         self._replace_state(self.model.initial_fluid_positions, self.model.initial_fluid_velocities)
         self.time, self.frame, self.substeps_total, self.dt_scale = 0.0, 0, 0, 1.0
 
@@ -430,6 +446,11 @@ class World:
         return out.numpy().astype(np.float64)
 
     def positions(self) -> np.ndarray:
+        """Fluid positions (n,3) [m], world frame: float32, or float64 for a scene far from the origin."""
+        x = self.state.x.numpy()
+        return x.astype(np.float64) + self.model.origin if self.model.origin.any() else x
+
+    def _local_positions(self) -> np.ndarray:
         return self.state.x.numpy()
 
     def velocities(self) -> np.ndarray:
