@@ -124,8 +124,9 @@ def _run(args) -> int:
 
 
 # -- resimulation --------------------------------------------------------------------------------
-def recording_setup(path) -> dict:
-    """The run description stored in a recording's ``hetfluid`` metadata record."""
+def recording_setup(path, for_resimulation: bool = True) -> dict:
+    """The run description stored in a recording's ``hetfluid`` metadata record; the scene and
+    device it names are required only ``for_resimulation`` (republishing needs just the topics)."""
     from ..ros.recording import METADATA_NAME, SUMMARY_NAME
 
     meta = mcap_read.read_metadata(path)
@@ -144,7 +145,7 @@ def recording_setup(path) -> dict:
             raise mcap_read.RecordingError(f"{path}: metadata {field!r} is not a JSON object")
     if not all(isinstance(t, str) for t in setup["topics"].values()):
         raise mcap_read.RecordingError(f"{path}: metadata 'topics' does not map keys to topic names")
-    for field in ("scene", "device"):
+    for field in ("scene", "device") if for_resimulation else ():
         if field not in m:
             raise mcap_read.RecordingError(f"{path}: metadata record '{METADATA_NAME}' lacks {field!r}")
     return setup
@@ -325,7 +326,7 @@ def republish(path, rate: float = 1.0, inputs_only: bool = False, topics=None, w
 
     infos = {t.topic: t for t in mcap_read.list_topics(path)}
     try:
-        rec_topics = recording_setup(path)["topics"]
+        rec_topics = recording_setup(path, for_resimulation=False)["topics"]
     except (ValueError, KeyError):
         rec_topics = {}
     request_topics = {rec_topics.get(k) for k in ("spawn", "fluid_add", "reset")} - {None}
