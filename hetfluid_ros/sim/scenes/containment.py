@@ -117,8 +117,9 @@ def unheld_count(lo, hi, spacing: float, regions: list[Region]) -> int | None:
             first_in, last_in = (rlo[k] - lo[k]) / spacing - 0.5, (rhi[k] - lo[k]) / spacing - 0.5
             for cut in (math.ceil(first_in) if math.isfinite(first_in) else None,
                         math.floor(last_in) + 1 if math.isfinite(last_in) else None):
-                if cut is not None:
-                    cuts.add(min(max(cut, 0), counts[k]))
+                if cut is not None:  # the points next to a boundary become runs of their own, tested
+                    for c in (cut - 1, cut, cut + 1):  # exactly as sampled, whatever the rounding above
+                        cuts.add(min(max(c, 0), counts[k]))
         cuts = np.array(sorted(cuts))
         reps.append(lo[k] + (cuts[:-1] + 0.5) * spacing)
         lengths.append(np.diff(cuts))
