@@ -1,6 +1,6 @@
 """hetfluid-bench: validation cases and throughput benchmarks.
 
-  hetfluid-bench validate [--case NAME] [--device D] [--quick] [--json F]
+  hetfluid-bench validate [--case NAME] [--device D] [--quick] [--set NAME=VALUE] [--json F]
   hetfluid-bench perf [--particles N] [--frames F] [--device D] [--compare-example] [--json F]
   hetfluid-bench stress [--case NAME] [--quick] [--device D] [--json F] [--markdown F] [--list]
 """
@@ -39,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--quick", action="store_true", help="coarse resolution meant for CI")
     v.add_argument("--json", help="write the results to this file")
     v.add_argument("--plot", metavar="DIR", help="write PNG figures (front vs experiment, pressure profile) here")
+    v.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="solver parameter for every case, e.g. pressure_solver=dfsph (repeatable; the value is "
+                        "read as YAML); without --case, only the cases that take parameters run")
     f = sub.add_parser("perf", help="fluid-only particle-steps per second")
     f.add_argument("--particles", type=int, default=1_000_000)
     f.add_argument("--frames", type=int, default=20)
@@ -82,6 +85,29 @@ def _stress(args, device: str) -> int:
     return 0
 
 
+def _parse_set(items: list[str]) -> dict:
+    """``NAME=VALUE`` pairs (VALUE read as YAML) checked against the solver parameter table."""
+    import yaml
+
+    from ..sim.config import SolverConfig
+
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--set {item!r}: expected NAME=VALUE")
+        value = yaml.safe_load(text)
+        SolverConfig().set(name.strip(), value, "--set")  # ConfigError (a ValueError) names the field
+        out[name.strip()] = value
+    return out
+
+
+def _takes_overrides(case) -> bool:
+    import inspect
+
+    return "overrides" in inspect.signature(case).parameters
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -93,14 +119,26 @@ def main(argv=None) -> int:
         return _stress(args, device)
     if args.suite == "validate":
         cases = _cases()
-        names = args.case or list(cases)
+        try:
+            overrides = _parse_set(args.set)
+        except ValueError as exc:
+            print(f"hetfluid-bench: error: {exc}", file=sys.stderr)
+            return 2
+        names = args.case or [n for n in cases if not overrides or _takes_overrides(cases[n])]
         unknown = [n for n in names if n not in cases]
         if unknown:
             print(f"hetfluid-bench: error: unknown case {unknown[0]!r} (known: {', '.join(cases)})", file=sys.stderr)
             return 2
+        fixed = [n for n in names if overrides and not _takes_overrides(cases[n])]
+        if fixed:
+            print(f"hetfluid-bench: error: case {fixed[0]!r} takes no --set parameters", file=sys.stderr)
+            return 2
         result = {"suite": "validate", "device": device, "quick": bool(args.quick), "cases": {}}
+        if overrides:
+            result["parameters"] = overrides
         for name in names:
-            result["cases"][name] = cases[name](device=device, quick=args.quick)
+            kwargs = {"overrides": overrides} if overrides else {}
+            result["cases"][name] = cases[name](device=device, quick=args.quick, **kwargs)
             figures = {k: v for k, v in result["cases"][name].items() if not isinstance(v, list)}
             print(f"{name}: {json.dumps(figures)}")
         if args.plot:

@@ -25,11 +25,13 @@ FRONT_DATA = Path(__file__).resolve().parent / "data" / "dam_break_surge_front.c
 
 # -- hydrostatic ---------------------------------------------------------------------------------
 def run_column(device: str, quick: bool, eos: str = "tait", settle_time: float | None = None,
-               progress: bool = True) -> tuple[World, dict]:
-    """Settle the hydrostatic column and return the world plus the geometry used to measure it."""
-    overrides = {"spacing": 0.01 if quick else 0.00667, "eos": eos}
+               progress: bool = True, overrides: dict | None = None) -> tuple[World, dict]:
+    """Settle the hydrostatic column and return the world plus the geometry used to measure it
+    (``overrides``: extra scene parameters, e.g. ``{"pressure_solver": "dfsph"}``)."""
+    base = {"spacing": 0.01 if quick else 0.00667, "eos": eos}
     if eos == "mueller":
-        overrides["mueller_stiffness"] = 100.0  # softer k leaks through the walls (measured)
+        base["mueller_stiffness"] = 100.0  # softer k leaks through the walls (measured)
+    overrides = {**base, **(overrides or {})}
     scene = load_scene("hydrostatic", overrides)
     world = World(scene.finalize(device))
     duration = settle_time or scene.duration
@@ -90,14 +92,29 @@ def _layer_means(depth, p, rho, spacing):
     return mean(depth), mean(p), mean(rho)
 
 
-def case_hydrostatic(device: str = "cpu", quick: bool = False, progress: bool = True) -> dict:
-    world, tank = run_column(device, quick, "tait", progress=progress)
+def case_hydrostatic(device: str = "cpu", quick: bool = False, progress: bool = True,
+                     overrides: dict | None = None) -> dict:
+    world, tank = run_column(device, quick, "tait", progress=progress, overrides=overrides)
     figures = hydrostatic_figures(world, tank)
-    world, tank = run_column(device, quick, "mueller", progress=progress)
+    if (overrides or {}).get("pressure_solver") == "dfsph":  # no EOS: the Müller column is WCSPH's
+        figures["fluid_escaped"] = count_escaped(world, tank)
+        figures["max_layer_pressure_error"] = max_layer_pressure_error(figures)
+        return figures
+    world, tank = run_column(device, quick, "mueller", progress=progress, overrides=overrides)
     mueller = hydrostatic_figures(world, tank)
     figures["mueller_profile_error"] = mueller["mueller_profile_error"]
     figures["fluid_escaped"] = count_escaped(world, tank)
     return figures
+
+
+def max_layer_pressure_error(figures: dict) -> float:
+    """Largest |p - rho0 g d| / (rho0 g d) over the deep-half layers of ``pressure_profile``."""
+    prof = np.array(figures.get("pressure_profile", []), float).reshape(-1, 2)
+    if not len(prof):
+        return float("nan")
+    deep = prof[prof[:, 0] > 0.5 * prof[:, 0].max()]
+    expected = 1000.0 * G * deep[:, 0]
+    return float(np.max(np.abs(deep[:, 1] - expected) / expected))
 
 
 def count_escaped(world: World, tank: dict) -> int:
@@ -127,7 +144,8 @@ def surge_front(x: np.ndarray, floor_band: float = 0.02) -> float:
 
 
 def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = True,
-                   overrides: dict | None = None, t_max: float = 3.1) -> dict:
+                   overrides: dict | None = None, t_max: float = 3.1, on_frame=None) -> dict:
+    """Koshizuka & Oka surge front; ``on_frame(world, stats)`` (optional) sees every frame."""
     a = DAM_A
     params = {"spacing": a / 12 if quick else a / 18, **(overrides or {})}
     scene = load_scene("dam_break", params)
@@ -139,6 +157,8 @@ def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = Tr
     bar = Progress("dam_break", frames, enabled=progress)
     for _ in range(frames):
         stats = world.step_frame(sample_dt)
+        if on_frame is not None:
+            on_frame(world, stats)
         front.append((stats.time * time_scale, surge_front(world.positions()) / a))
         bar.update(f"T={front[-1][0]:.2f} Z={front[-1][1]:.2f}")
     bar.close()

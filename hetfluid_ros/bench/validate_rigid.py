@@ -68,10 +68,11 @@ def water_level(x: np.ndarray, spacing: float, exclude_lo, exclude_hi, h: float 
     return float(np.mean(found)) if found else level
 
 
-def floating_draft(device: str, quick: bool, coupling: str, duration: float | None = None) -> dict:
+def floating_draft(device: str, quick: bool, coupling: str, duration: float | None = None,
+                   overrides: dict | None = None) -> dict:
     """Settle the floating_box scene and measure the box's mean draft over the last 40 %."""
     spacing = 0.02 if quick else 0.01
-    scene = load_scene("floating_box", {"spacing": spacing, "coupling": coupling})
+    scene = load_scene("floating_box", {"spacing": spacing, "coupling": coupling, **(overrides or {})})
     world = World(scene.finalize(device))
     spec = scene.bodies[0]
     w_box, _, h_box = spec.size
@@ -101,10 +102,10 @@ def floating_draft(device: str, quick: bool, coupling: str, duration: float | No
             "fluid_particles": world.model.fluid_count}
 
 
-def case_floating_box(device: str, quick: bool) -> dict:
+def case_floating_box(device: str, quick: bool, overrides: dict | None = None) -> dict:
     """Box W = 2H, s = 0.5: draft vs s*H with the boundary coupling (bound 5 %) and with 'dem'."""
-    b = floating_draft(device, quick, "boundary")
-    d = floating_draft(device, quick, "dem")
+    b = floating_draft(device, quick, "boundary", overrides=overrides)
+    d = floating_draft(device, quick, "dem", overrides=overrides)
     return {"draft_error": b["draft_error"], "draft_error_dem": d["draft_error"], "draft": b["draft"],
             "draft_dem": d["draft"], "draft_target": b["draft_target"], "draft_std": b["draft_std"],
             "max_tilt_deg": b["max_tilt_deg"], "spacing": b["spacing"], "fluid_particles": b["fluid_particles"],
@@ -181,9 +182,9 @@ def total_momentum(world: World) -> np.ndarray:
     return p + (a.mass[:, None] * a.v).sum(axis=0)
 
 
-def case_momentum(device: str, quick: bool, coupling: str = "boundary") -> dict:
+def case_momentum(device: str, quick: bool, coupling: str = "boundary", overrides: dict | None = None) -> dict:
     """Zero gravity, no walls, fluid blob + bodies colliding: |P(t) - P(0)| / sum |m v| (bound 1e-5)."""
-    scene = load_scene("momentum", {"coupling": coupling})
+    scene = load_scene("momentum", {"coupling": coupling, **(overrides or {})})
     world = World(scene.finalize(device))
     a = world.rigid.pack()
     scale = float(world.model.particle_mass * np.linalg.norm(world.velocities(), axis=1).sum()

@@ -64,6 +64,19 @@ class SolverConfig:
                               "fastest expected speed (initial speeds plus free fall, bodies' speeds), which "
                               "free fall and splash jets never reach", "m/s", 0.0, 1e5)
     gravity: tuple = _param((0.0, 0.0, -9.81), "gravity vector", "m/s^2")
+    # -- pressure solver -----------------------------------------------------------------------
+    pressure_solver: str = _param("wcsph", "'wcsph': weakly compressible (EOS, dt set by the sound speed); "
+                                  "'dfsph': divergence-free SPH after Bender & Koschier 2017 (Jacobi pressure "
+                                  "solves, dt set by the flow speed)", choices=("wcsph", "dfsph"))
+    dfsph_density_tolerance: float = _param(0.01, "DFSPH: constant-density solve stops when the mean density "
+                                            "excess is below this", "% of rho0", 1e-6, 10.0)
+    dfsph_divergence_tolerance: float = _param(0.1, "DFSPH: divergence-free solve stops when the mean "
+                                               "compression rate is below this", "%/s of rho0", 1e-6, 1e4)
+    dfsph_max_iterations: float = _param(100.0, "DFSPH: most Jacobi iterations per solve and substep", "", 1.0, 1e4)
+    dfsph_warm_start: float = _param(1.0, "DFSPH: the constant-density solve starts from this fraction of the "
+                                     "last step's kappa, the divergence solve from half of it (0 = cold start)",
+                                     "", 0.0, 1.0)
+    dfsph_cfl: float = _param(0.4, "DFSPH: dt <= dfsph_cfl*dx/v_max (flow speed only, no sound speed)", "", 0.01, 2.0)
     # -- rigid bodies ------------------------------------------------------------------------
     rigid_sphere_radius: float = _param(0.0, "default discretisation sphere radius of bodies; 0 = spacing/2",
                                         "m", 0.0, 10.0)

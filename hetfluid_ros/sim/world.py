@@ -12,6 +12,7 @@ import warp as wp
 
 from .boundary import compute_boundary_forces
 from .budget import SPHERE_BYTES, Budget
+from .dfsph import DFSPHSolver
 from .fluid import FluidSolver
 from .config import JET_FACTOR, RUNAWAY_FACTOR
 from .model import EOS_TAIT, Model, expected_speed
@@ -76,7 +77,7 @@ class World:
         if broad_phase is not None:
             mode = broad_phase if isinstance(broad_phase, str) else ("heterogeneous" if broad_phase else "gpu_all")
             model.config.set("broad_phase", mode)
-        self.solver = FluidSolver(model)
+        self.solver = DFSPHSolver(model) if model.config.pressure_solver == "dfsph" else FluidSolver(model)
         self.rigid = RigidSolver(model, max_spheres_per_body)
         self.state = model.state()
         self._snapshot = State(self.state.count, model.device)
@@ -108,8 +109,13 @@ class World:
     # -- time step ----------------------------------------------------------------------------
     def stable_dt(self) -> float:
         m, cfg = self.model, self.model.config
-        dt = cfg.cfl * m.h / (self.sound_speed + self._last_speed)
-        dt = min(dt, 0.25 * math.sqrt(m.h / max(self._last_accel, 1e-9)))
+        if cfg.pressure_solver == "dfsph":
+            # incompressible: the flow speed alone (plus a substep of gravity) sets the CFL step
+            v = self._last_speed + math.sqrt(cfg.dfsph_cfl * cfg.spacing * float(np.linalg.norm(cfg.gravity)))
+            dt = cfg.dfsph_cfl * cfg.spacing / max(v, 1e-9)
+        else:
+            dt = cfg.cfl * m.h / (self.sound_speed + self._last_speed)
+            dt = min(dt, 0.25 * math.sqrt(m.h / max(self._last_accel, 1e-9)))
         if cfg.viscosity > 0:
             dt = min(dt, 0.125 * m.h * m.h * m.rest_density / cfg.viscosity)
         return min(dt, cfg.max_dt) * self.dt_scale
@@ -155,7 +161,8 @@ class World:
         wall = time.perf_counter() - t0
         self._frame_info = dict(info, dt=dt, substeps=substeps, retries=retries, wall_ms=1e3 * wall,
                                 broad_phase=self.model.config.broad_phase, bodies=len(rigid.records),
-                                sound_speed=self.sound_speed, runaway_speed=self.solver.speed_limit)
+                                sound_speed=self.sound_speed, runaway_speed=self.solver.speed_limit,
+                                **(self.solver.frame_info() if hasattr(self.solver, "frame_info") else {}))
         return FrameStats(self.frame, self.time, substeps, dt, retries, self._last_speed, wall)
 
     def plausible_speed(self) -> float:
@@ -279,6 +286,7 @@ class World:
         rigid = self.rigid
         rigid.pre_fluid(dt)
         if self.state.count:
+            self.solver.dt = dt  # DFSPH solves inside evaluate; WCSPH ignores it
             self.solver.evaluate(self.state, hooks=rigid)
         rigid.post_fluid(self.solver, self.state, dt)
         self.solver.integrate(self.state, dt)
