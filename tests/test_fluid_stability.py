@@ -108,6 +108,7 @@ def test_a_real_blow_up_fails_fast_and_names_the_particles(monkeypatch):
         world.step_frame()
     msg = str(err.value)
     assert "1 fluid particles" in msg and "around" in msg and "cfl" in msg
+    assert np.abs(world.velocities()).max() < 100.0  # the world is left at its last good frame
     # 4 cuts, each retry stopped at its first check: far less work than 1+2+4+8+16 full frames
     assert len(ran) <= normal + 4 * World.retry_check_every
 

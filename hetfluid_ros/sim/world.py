@@ -143,11 +143,12 @@ class World:
             gain = self._energy_gain() if guard_energy and bad == 0 and bad_bodies == 0 else 0.0
             if bad == 0 and bad_bodies == 0 and gain <= self.energy_gain_tolerance:
                 break
-            if retries == self.max_retries:
-                raise SimulationDiverged(self._divergence_message(bad_bodies, retries, dt, gain))
-            retries += 1
-            self.state.copy_from(self._snapshot)
+            message = self._divergence_message(bad_bodies, retries, dt, gain) if retries == self.max_retries else ""
+            self.state.copy_from(self._snapshot)  # never leave a diverged (maybe NaN) state to publish
             rigid.restore(body_snapshot)
+            if message:
+                raise SimulationDiverged(message)
+            retries += 1
             self.dt_scale *= 0.5
         if self.state.count:
             self._last_speed = float(self.solver.max_speed.numpy()[0])
