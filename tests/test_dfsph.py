@@ -157,3 +157,17 @@ def test_validate_cli_passes_set_to_cases():
     with pytest.raises(ValueError, match="pressure_solver"):
         _parse_set(["pressure_solver=sph"])
     assert all(_takes_overrides(c) for c in CASES.values())
+
+
+def test_hetfluid_sim_json_reports_dfsph_iterations(tmp_path):
+    import json
+
+    from hetfluid_ros.cli.sim import main
+
+    out = tmp_path / "run.json"
+    assert main(["--scene", "dam_break", "--set", "pressure_solver=dfsph", "--set", "spacing=0.0243",
+                 "--steps", "2", "--quiet", "--json", str(out)]) == 0
+    summary = json.loads(out.read_text())
+    assert summary["pressure_solver"] == "dfsph"
+    assert summary["dfsph_density_iterations_per_substep"] >= 0.0
+    assert summary["dfsph_density_residual"] <= 1e-4

@@ -22,6 +22,10 @@ SETTINGS = {
     "dfsph": {"pressure_solver": "dfsph"},
     "dfsph_max_dt_frame": {"pressure_solver": "dfsph", "max_dt": 0.01},
     "dfsph_div_10pct": {"pressure_solver": "dfsph", "max_dt": 0.01, "dfsph_divergence_tolerance": 10.0},
+    # SPlisHSPlasH-like stopping (0.1 % density; its divergence criterion, 0.1 % per substep, is
+    # about 30-50 %/s here) and CFL 0.8 of dx
+    "dfsph_fast": {"pressure_solver": "dfsph", "max_dt": 0.01, "dfsph_cfl": 0.8, "dfsph_density_tolerance": 0.1,
+                   "dfsph_divergence_tolerance": 10.0},
 }
 
 

@@ -117,11 +117,18 @@ def main(argv=None) -> int:
           f"on {device}, {frames} frames of {frame_dt * 1e3:.2f} ms")
     t0 = time.perf_counter()
     body_load = BodyLoad()
+    solver_load = {"substeps": 0, "density_iterations": 0.0, "divergence_iterations": 0.0}
     failure = None
     try:
         for k in range(frames):
             stats = world.step_frame()
-            body_load.add(world.last_frame_info())
+            info = world.last_frame_info()
+            body_load.add(info)
+            if "dfsph_density_iterations" in info:  # DFSPH: iterations per substep, final residuals
+                solver_load["substeps"] += stats.substeps
+                solver_load["density_iterations"] += info["dfsph_density_iterations"] * stats.substeps
+                solver_load["divergence_iterations"] += info["dfsph_divergence_iterations"] * stats.substeps
+                solver_load.update({k_: v for k_, v in info.items() if k_.endswith("_residual")})
             if recording is not None:
                 recording.after_frame(stats)
             if not args.quiet and (k % 10 == 0 or k == frames - 1):
@@ -142,6 +149,8 @@ def main(argv=None) -> int:
         "particle_steps_per_second": world.substeps_total * model.fluid_count / wall,
         "bodies": len(world.body_names()),
         **body_load.summary(),
+        "pressure_solver": model.config.pressure_solver,
+        **_solver_summary(solver_load),
         "outcome": "diverged" if failure else "completed", "error": failure,
     }
     if failure:
@@ -175,6 +184,15 @@ class BodyLoad:
     def summary(self) -> dict:
         return {"mean_active_bodies_per_step": self.active_body_substeps / max(self.substeps, 1),
                 "broad_phase_wall_time": self.broad_phase_ms / 1e3}
+
+
+def _solver_summary(load: dict) -> dict:
+    """DFSPH: mean Jacobi iterations per substep over the run and the last frame's residuals."""
+    n = load.pop("substeps")
+    if not n:
+        return {}
+    return {"dfsph_density_iterations_per_substep": load.pop("density_iterations") / n,
+            "dfsph_divergence_iterations_per_substep": load.pop("divergence_iterations") / n, **load}
 
 
 def _write_json(path: str, data: dict) -> None:

@@ -327,6 +327,9 @@ def sim_status(runner: SimRunner, rates: dict, level: str, message: str, extra: 
         "dt_s": float(s.dt) if s else 0.0, "substeps_per_frame": s.substeps if s else 0,
         "dt_retries": s.retries if s else 0, "max_speed_m_s": float(s.max_speed) if s else 0.0,
         "device": str(w.model.device), "rigid_bodies_available": runner.bodies,
+        "pressure_solver": w.model.config.pressure_solver,
+        # DFSPH: Jacobi iterations per substep and final residuals of the last frame
+        **{k: v for k, v in info.items() if k.startswith("dfsph_")},
     }
     values.update(extra or {})
     return convert.diagnostic_status("hetfluid: simulation", level, message, values, hardware_id=str(w.model.device))
