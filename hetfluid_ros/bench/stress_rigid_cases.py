@@ -10,7 +10,6 @@ case's own figures. Defaults are the issue's sizes; the tests run smaller ones.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -45,7 +44,7 @@ class PenetrationProbe:
     """Records the deepest sphere-static overlap [m] at every contact substep of a world."""
 
     def __init__(self, world: World):
-        self.world, self.max_depth = world, 0.0
+        self.max_depth = 0.0
         rigid = world.rigid
         original = rigid.post_fluid
 
@@ -81,7 +80,7 @@ def _run(world: World, duration: float, frame_dt: float | None = None, every=Non
     try:
         for _ in range(max(1, round(duration / frame_dt))):
             retries += world.step_frame(frame_dt).retries
-            lin, ang = world.body_velocities()
+            lin, _ = world.body_velocities()
             max_speed = max(max_speed, float(np.linalg.norm(lin, axis=1).max(initial=0.0)))
             if every is not None:
                 every(world)
@@ -198,15 +197,11 @@ def case_pile(device: str = "cpu", side: int = 7, box: float = 0.06, duration: f
     inner = side * pitch + 0.02
     world = _world(device, tank=([0.0, 0.0, 0.0], [inner, inner, 2.0]), sleep_time=0.5)
     rng = np.random.default_rng(seed)
-    k = 0
-    for iz in range(side):
-        for iy in range(side):
-            for ix in range(side):
-                q = np.array([*rng.normal(scale=0.05, size=3), 1.0])
-                pos = (0.02 + (ix + 0.5) * pitch, 0.02 + (iy + 0.5) * pitch, 0.5 * box + 0.02 + iz * pitch)
-                world.add_body(BodySpec(f"box{k:03d}", "box", (box,) * 3, position=tuple(pos + rng.uniform(-0.005, 0.005, 3)),
-                                        orientation=tuple(q / np.linalg.norm(q)), density=500.0))
-                k += 1
+    for k, (iz, iy, ix) in enumerate(np.ndindex(side, side, side)):  # a loose grid, slightly turned
+        q = np.array([*rng.normal(scale=0.05, size=3), 1.0])
+        pos = np.array([0.02 + (ix + 0.5) * pitch, 0.02 + (iy + 0.5) * pitch, 0.5 * box + 0.02 + iz * pitch])
+        world.add_body(BodySpec(f"box{k:03d}", "box", (box,) * 3, position=tuple(pos + rng.uniform(-0.005, 0.005, 3)),
+                                orientation=tuple(q / np.linalg.norm(q)), density=500.0))
     e0 = sum(body_energy(world))
     probe = PenetrationProbe(world)
     state = {"asleep_at": None, "pose": None, "creep": 0.0}
@@ -223,7 +218,7 @@ def case_pile(device: str = "cpu", side: int = 7, box: float = 0.06, duration: f
     outside = ~np.all((x[:, :2] > 0.0) & (x[:, :2] < inner), axis=1) | (x[:, 2] < 0.0)
     return _result(run, escaped=int(outside.sum()), max_penetration=probe.max_depth,
                    energy_drift=(sum(body_energy(world)) - e0) / abs(e0), asleep_at=state["asleep_at"],
-                   creep_after_sleep=state["creep"], sleeping=int(world.rigid.arrays.asleep.sum()), bodies=k)
+                   creep_after_sleep=state["creep"], sleeping=int(world.rigid.arrays.asleep.sum()), bodies=side**3)
 
 
 CASES = {"floor_impact_30": lambda device="cpu": case_floor_impact(device, 30.0),

@@ -5,20 +5,20 @@ Normal force: linear spring-dashpot on the overlap delta = r_i + r_j - |x_i - x_
 ``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` (restitution e of the pair: the smaller of the two).
 The force is not clamped at zero, so a free contact has exactly the analytic restitution and
 duration ``t_c = pi / omega_d`` (separation at zero overlap). k is per body (the solver raises it
-for fast bodies so that an impact stops within a fraction of a sphere radius, see
-:mod:`.rigid.solver`); a pair uses the larger of its two bodies' k, which keeps e (c grows with
-sqrt(k)).
+for fast bodies so that a face impact stops within a fraction of a sphere radius, see
+:mod:`.rigid.solver`); a pair uses the larger of its two bodies' k, or more when the contact
+began fast on a single sphere (:func:`sticky_pair`). Neither changes e (c grows with sqrt(k)).
 
 Separation cap: a pair of bodies that was spawned overlapping (either body flagged
 "separating") is pushed apart no faster than ``max_separation_speed``: the push is limited to
 ``m_cap (v_max - v_n) / dt`` with ``m_cap = P_i P_j / (P_i + P_j) / max(n_i, n_j)`` (P: the least
 effective mass of any point of the body, 1 / (1/M + R^2 / I_min); n: overlapping sphere pairs of
 each body), so the pairs of one body together can at most bring the normal separation speed of
-any of its points up to v_max, never past it, even through the spin they cause; such a pair never pulls, and
-its friction is bounded the same way (``m_cap |v_t| / dt``): deep overlaps make tens of pairs
-per sphere, whose summed explicit damping would otherwise overshoot and feed energy in. Other
-contacts (impacts, rebounds, resting) are not capped. Fluid particles in 'dem' coupling use the cap with the pair's
-own reduced mass.
+any of its points up to v_max, never past it, even through the spin they cause; such a pair
+never pulls, and its friction is bounded the same way (``m_cap |v_t| / dt``): deep overlaps
+make tens of pairs per sphere, whose summed explicit damping would otherwise overshoot and feed
+energy in. Other contacts (impacts, rebounds, resting) are not capped. Fluid particles in 'dem'
+coupling use the cap with the pair's own reduced mass.
 
 Tangential force (Cundall-Strack): a tangential spring ``k_t = TANGENT_STIFFNESS k`` on the
 stretch xi accumulated from the slip velocity over the contact's life (kept per sphere in
@@ -249,7 +249,8 @@ def compute_sphere_contacts(
         sphere_body: wp.array(dtype=int), sphere_w: wp.array(dtype=wp.vec3), body_radius: wp.array(dtype=float),
         body_sphere_mass: wp.array(dtype=float), body_restitution: wp.array(dtype=float),
         body_friction: wp.array(dtype=float), body_stiffness: wp.array(dtype=float),
-        body_mass: wp.array(dtype=float), body_point_mass: wp.array(dtype=float), body_separating: wp.array(dtype=int),
+        body_mass: wp.array(dtype=float), body_point_mass: wp.array(dtype=float),
+        body_separating: wp.array(dtype=int),
         body_overlap_pairs: wp.array(dtype=int), rigid_reach: float, max_sep: float, inv_dt: float,
         static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
         has_static: int, static_reach: float,
@@ -261,14 +262,14 @@ def compute_sphere_contacts(
         force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
     """Contact force [N] and torque about the sphere centre [N m] on each active sphere.
 
-    body_stiffness: k per body [N/m]; body_mass, body_point_mass [kg] (module docstring); body_separating: 1 for a body spawned
-    overlapping another (its body-body pairs get the separation cap); body_overlap_pairs: n per
-    body (read only for capped pairs). sphere_global: each sphere's index among all dynamic
-    spheres, which keys its FRICTION_SLOTS contact history slots (slot_key: partner, global
-    sphere index or -1 - static index; slot_stamp: substep ``step`` of the last write;
-    slot_stretch: tangential spring [m]; slot_touch_k: stiffness asked for at first touch [N/m],
-    for an overlap of ``impact_overlap`` sphere radii).
-    Pair forces are float32 and exact negatives of their
+    body_stiffness: k per body [N/m]; body_mass, body_point_mass [kg] (module docstring);
+    body_separating: 1 for a body spawned overlapping another (its body-body pairs get the
+    separation cap); body_overlap_pairs: n per body (read only for capped pairs).
+    sphere_global: each sphere's index among all dynamic spheres, which keys its FRICTION_SLOTS
+    contact history slots (slot_key: partner, global sphere index or -1 - static index;
+    slot_stamp: substep ``step`` of the last write; slot_stretch: tangential spring [m];
+    slot_touch_k: stiffness asked for at first touch [N/m], for an overlap of
+    ``impact_overlap`` sphere radii). Pair forces are float32 and exact negatives of their
     mirror; they are summed in float64 so that the per-body totals cancel to float64 rounding
     (momentum conservation)."""
     s = wp.tid()
@@ -313,8 +314,8 @@ def compute_sphere_contacts(
                     big_i = body_mass[b]
                     big_j = body_mass[bj]
                     fij = sticky_pair(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij, max_sep,
-                                      inv_dt, big_i * big_j / (big_i + big_j), impact_overlap, slot_key, slot_stamp, slot_stretch,
-                                      slot_touch_k, base, sphere_global[j], step)
+                                      inv_dt, big_i * big_j / (big_i + big_j), impact_overlap, slot_key, slot_stamp,
+                                      slot_stretch, slot_touch_k, base, sphere_global[j], step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_static:

@@ -53,7 +53,8 @@ from ..contact import FRICTION_SLOTS, compute_sphere_contacts, count_body_overla
 from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
 from ..hashing import SpatialHash
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
-                     initial_state, integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np, update_points)
+                     initial_state, integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np,
+                     update_points)
 from .sleep import islands_to_sleep, wake_islands
 from .spawn import StaticClearance, overlapping_bodies
 from .spec import BodySpec
@@ -556,8 +557,8 @@ class RigidSolver:
                 self._count_overlaps()
             wp.launch(compute_sphere_contacts, self.sphere_total,
                       [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_sphere_mass,
-                       self.b_restitution, self.b_friction, self.b_stiffness, self.b_mass, self.b_point_mass, self.b_separating,
-                       self.b_overlap_pairs, self.rigid_reach, cfg.max_separation_speed, 1.0 / dt,
+                       self.b_restitution, self.b_friction, self.b_stiffness, self.b_mass, self.b_point_mass,
+                       self.b_separating, self.b_overlap_pairs, self.rigid_reach, cfg.max_separation_speed, 1.0 / dt,
                        self.static_hash.id if has_static else self.rigid_hash.id, self.static_x, self.static_r,
                        has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing, m.particle_mass,
                        self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp, self.slot_stretch,
