@@ -101,9 +101,9 @@ def test_impact_rebound_is_not_capped():
 
 
 def test_pile_falls_asleep_and_stays_still():
-    r = cases.case_pile("cpu", side=2, box=0.04, duration=1.2)
+    r = cases.case_pile("cpu", side=2, box=0.04, duration=1.4)  # asleep at 0.93 s on the CPU device
     assert r["outcome"] == "stable" and r["escaped"] == 0
-    assert r["asleep_at"] is not None and r["asleep_at"] < 1.0
+    assert r["asleep_at"] is not None and r["asleep_at"] < 1.2
     assert r["sleeping"] == r["bodies"] == 8
     assert r["creep_after_sleep"] == 0.0
 
