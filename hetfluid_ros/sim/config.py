@@ -91,8 +91,9 @@ class SolverConfig:
     contact_stiffness: float = _param(1.0e4, "DEM normal spring k per sphere contact", "N/m", 1e-3, 1e12)
     contact_steps: float = _param(20.0, "substeps per DEM contact duration: dt <= t_c/contact_steps, "
                                   "t_c = pi/omega_d of the lightest sphere pair", "", 4.0, 1e4)
-    max_separation_speed: float = _param(2.0, "a DEM contact never pushes a separating sphere pair apart faster than "
-                                         "this (bodies spawned overlapping separate gently)", "m/s", 1e-3, 1e3)
+    max_separation_speed: float = _param(2.0, "bodies spawned overlapping each other are pushed apart no faster "
+                                         "than this, and gain no energy doing so (other contacts rebound freely)",
+                                         "m/s", 1e-3, 1e3)
     sleep_time: float = _param(0.5, "a body resting on static geometry (speed < sleep_speed) this long falls "
                                "asleep until something awake touches it; 0 disables sleeping", "s", 0.0, 1e3)
     sleep_speed: float = _param(0.02, "speed [m/s] (and angular speed times body radius) below which a body "

@@ -311,10 +311,12 @@ class World:
 
         Fluid particles inside the new body's volume are removed at the start of the next frame
         (the body displaces them; a body spawned overlapping another body is pushed out by the
-        contact springs, capped at ``max_separation_speed``).
+        contact springs, capped at ``max_separation_speed``; a body spawned inside static geometry
+        is moved out the shortest way, to just touching).
 
-        Raises ValueError with the reason: not a BodySpec, a bad mesh (rigid.MeshError), or more
-        spheres than :attr:`max_spheres_per_body`; BudgetError past ``budget.max_bodies`` or free memory.
+        Raises ValueError with the reason: not a BodySpec, a bad mesh (rigid.MeshError), more
+        spheres than :attr:`max_spheres_per_body`, spawned inside static geometry with no clear
+        spot within two body sizes; BudgetError past ``budget.max_bodies`` or free memory.
         """
         name = getattr(spec, "name", "?")
         if name not in self.rigid.records:  # replacing a body does not add one
