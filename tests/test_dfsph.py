@@ -113,7 +113,11 @@ def test_dfsph_resting_tank_energy_never_grows_at_zero_viscosity():
 def test_dfsph_floating_box_draft():
     from hetfluid_ros.bench.validate_rigid import floating_draft
 
-    r = floating_draft("cpu", True, "boundary", duration=1.2, overrides=DFSPH)  # WCSPH: 2.5 %
+    # the fast settings (dt up to half a frame) keep the test short; the default tolerances give
+    # the same draft (4.5 % at dx = 0.02 m, 1.2 s; WCSPH 2.5 %)
+    fast = {**DFSPH, "max_dt": 0.01, "dfsph_cfl": 0.8, "dfsph_density_tolerance": 0.1,
+            "dfsph_divergence_tolerance": 10.0}
+    r = floating_draft("cpu", True, "boundary", duration=1.2, overrides=fast)
     assert r["draft_error"] < 0.05, r
     assert r["max_tilt_deg"] < 10.0
 
