@@ -141,9 +141,15 @@ def test_walls_hold_soft_fluid_and_fast_impacts(case):
     assert world.positions()[:, 2].min() >= 0.2 * world.model.config.spacing  # the margin, a quarter spacing
 
 
-def test_explicit_euler_is_guarded_against_energy_gain():
-    """The paper's explicit Euler doubled a dam break's energy; the guard retries any frame that
-    ends above the energy after the last edit (+2%), so the run stays physical."""
+@pytest.mark.parametrize("step_factor", [None, 1.0])
+def test_explicit_euler_is_guarded_against_energy_gain(monkeypatch, step_factor):
+    """The paper's explicit Euler doubled a dam break's energy. It runs at a quarter of the CFL
+    step, and a frame that ends 1% above the energy after the last edit is retried. Negative
+    control: at the full symplectic step the guard has to retry, and still holds the energy."""
+    import hetfluid_ros.sim.world as world_module
+
+    if step_factor is not None:
+        monkeypatch.setattr(world_module, "EXPLICIT_EULER_STEP", step_factor)
     scene = load_scene("dam_break", {"integrator": "explicit_euler", "spacing": 0.02})
     world = World(scene.finalize("cpu"))
     e0 = world.mechanical_energy()
@@ -151,7 +157,7 @@ def test_explicit_euler_is_guarded_against_energy_gain():
     while world.time < 0.3:
         retried += world.step_frame().retries
         assert world.mechanical_energy() <= e0 * (1 + World.energy_gain_tolerance)
-    assert retried > 0  # the guard had work to do: unguarded, this run gains energy
+    assert (retried > 0) == (step_factor is not None)
     assert count_escaped(world, scene.static[0]) == 0
 
 

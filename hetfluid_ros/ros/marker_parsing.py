@@ -31,6 +31,7 @@ import numpy as np
 from visualization_msgs.msg import Marker
 
 from ..sim.rigid.spec import BodySpec
+from ..sim.scenes import is_file
 
 BODY_KEYS = {
     "density": "body density [kg/m^3] (default 500)",
@@ -164,7 +165,7 @@ def resolve_mesh_uri(uri: str) -> str:
         path = Path(uri)
     else:
         raise RequestError(f"mesh_resource {uri!r}: only file:// and package:// URIs are supported")
-    if not path.is_file():
+    if not is_file(path):
         raise RequestError(f"mesh_resource {uri!r}: no such file {str(path)!r}")
     return str(path)
 

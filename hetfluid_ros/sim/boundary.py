@@ -99,16 +99,18 @@ WALL_MARGIN = 0.25  # [spacings] fluid never comes closer than this to a wall fa
 
 
 @wp.kernel
-def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), wall_point: wp.array(dtype=wp.vec3),
-                  wall_normal: wp.array(dtype=wp.vec3), wall_thickness: wp.array(dtype=float),
-                  margin: float, h: float, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
-    """Hard non-penetration: a particle closer than ``margin`` to the face of a wall sample within
-    h is put back on the margin and loses its velocity into the wall (inelastic, frictionless).
+def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), sample_solid: wp.array(dtype=int),
+                  solid_center: wp.array(dtype=wp.vec3), solid_axes: wp.array(dtype=wp.mat33),
+                  solid_half: wp.array(dtype=wp.vec3), margin: float, h: float,
+                  x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
+    """Hard non-penetration: a particle inside (or closer than ``margin`` to) the solid box of a
+    wall sample within h leaves it through the nearest face, onto the margin, and loses its
+    velocity into that face (inelastic, frictionless).
 
     Pressure and the contact spring scale with the sound speed, so a soft EOS, an impact near
     Mach 0.5 or a heavy body could push fluid through a wall only h thick; this constraint holds
-    at any speed (a particle moves < 0.4 h per substep). Only particles on the fluid side or less
-    than half a wall thickness in are affected, so fluid spilled outside a tank is never pulled in.
+    at any speed: a particle moves < 0.4 h per substep, less than half a wall, so the nearest face
+    is the one it came through (from inside a tank or from outside it alike).
     """
     i = wp.tid()
     xi = x[i]
@@ -116,11 +118,22 @@ def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), wall_poin
     q = wp.hash_grid_query(static_grid, xi, h)
     b = int(0)
     while wp.hash_grid_query_next(q, b):
-        n = wall_normal[b]
-        if wp.length_sq(n) > 0.0 and wp.length_sq(xi - xb[b]) < h * h:
-            s = wp.dot(xi - wall_point[b], n)
-            if s < margin and s > -0.5 * wall_thickness[b]:
-                xi = xi + (margin - s) * n
+        k = sample_solid[b]
+        if k >= 0 and wp.length_sq(xi - xb[b]) < h * h:
+            axes = solid_axes[k]
+            half = solid_half[k]
+            p = axes * (xi - solid_center[k])  # local coordinates (rows of axes are the box axes)
+            depth = wp.vec3(half[0] + margin - wp.abs(p[0]), half[1] + margin - wp.abs(p[1]),
+                            half[2] + margin - wp.abs(p[2]))
+            if depth[0] > 0.0 and depth[1] > 0.0 and depth[2] > 0.0:
+                a = int(0)
+                if depth[1] < depth[a]:
+                    a = 1
+                if depth[2] < depth[a]:
+                    a = 2
+                side = wp.sign(p[a])
+                n = side * wp.vec3(axes[a, 0], axes[a, 1], axes[a, 2])  # outward normal of that face
+                xi = xi + depth[a] * n
                 vn = wp.dot(vi, n)
                 if vn < 0.0:
                     vi = vi - vn * n
@@ -133,15 +146,16 @@ class BoundarySet:
 
     positions: wp.array vec3 [m], shape (nb,); psi: boundary volumes as masses [kg], shape (nb,);
     friction: viscosity multiplier per sample, shape (nb,); table: static :class:`SpatialHash`;
-    wall_point, wall_normal (vec3, (nb,)) and wall_thickness ((nb,) [m]): the face each sample
-    belongs to for :func:`enforce_walls` (normal zero: no hard constraint, e.g. mesh samples).
+    sample_solid ((nb,) int): the solid box each sample fills, for :func:`enforce_walls` (-1: no
+    hard constraint, e.g. mesh samples); solid_center, solid_axes, solid_half: those boxes.
     The model's own samples come first, so ``model.static_samples(name)`` slices stay valid.
     """
 
     def __init__(self, positions: wp.array, psi: wp.array, friction: wp.array, table: SpatialHash,
-                 wall_point: wp.array, wall_normal: wp.array, wall_thickness: wp.array):
+                 sample_solid: wp.array, solids: tuple):
         self.positions, self.psi, self.friction, self.table = positions, psi, friction, table
-        self.wall_point, self.wall_normal, self.wall_thickness = wall_point, wall_normal, wall_thickness
+        self.sample_solid = sample_solid
+        self.solid_center, self.solid_axes, self.solid_half = solids
 
     @property
     def count(self) -> int:
@@ -150,7 +164,7 @@ class BoundarySet:
     @classmethod
     def from_model(cls, model) -> "BoundarySet":
         return cls(model.boundary_positions, model.boundary_psi, model.boundary_friction, model.static_hash,
-                   model.wall_point, model.wall_normal, model.wall_thickness)
+                   model.sample_solid, (model.solid_center, model.solid_axes, model.solid_half))
 
     @classmethod
     def extended(cls, model, points, psi, friction) -> "BoundarySet":
@@ -164,13 +178,12 @@ class BoundarySet:
         pos = np.concatenate([model.boundary_positions_host, np.asarray(points, np.float64)])
         psi_all = np.concatenate([model.boundary_psi.numpy(), np.asarray(psi, np.float32)])
         fr = np.concatenate([model.boundary_friction.numpy(), np.asarray(friction, np.float32)])
-        none = np.zeros((len(points), 3), np.float32)
         with wp.ScopedDevice(device):
             positions = wp.array(pos.astype(np.float32), dtype=wp.vec3)
             table = SpatialHash(model.h, device)
             table.build(positions)
             return cls(positions, wp.array(psi_all.astype(np.float32), dtype=float),
                        wp.array(fr.astype(np.float32), dtype=float), table,
-                       wp.array(np.concatenate([model.wall_point.numpy(), none]), dtype=wp.vec3),
-                       wp.array(np.concatenate([model.wall_normal.numpy(), none]), dtype=wp.vec3),
-                       wp.array(np.concatenate([model.wall_thickness.numpy(), none[:, 0]]), dtype=float))
+                       wp.array(np.concatenate([model.sample_solid.numpy(), np.full(len(points), -1, np.int32)]),
+                                dtype=int),
+                       (model.solid_center, model.solid_axes, model.solid_half))

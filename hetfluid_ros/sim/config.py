@@ -16,6 +16,9 @@ from typing import Any, Mapping
 # automatic runaway limit: this many times the larger of the sound speed and the fastest speed at
 # a frame's start; no physical flow gains that much within one frame, a blow-up does within a few substeps
 RUNAWAY_FACTOR = 4.0
+# explicit Euler amplifies every SPH oscillation: stable only below cfl ~0.13 on the dam break
+# (measured, symplectic Euler: 1.0), so it takes this fraction of the symplectic CFL step
+EXPLICIT_EULER_STEP = 0.25
 # splash jets reach about twice the impact speed: faster than this times the expected speed is no flow
 JET_FACTOR = 2.0
 
@@ -54,8 +57,9 @@ class SolverConfig:
     viscosity: float = _param(0.1, "dynamic viscosity mu of Mueller's kernel-Laplacian term", "Pa s", 0.0, 1e4)
     surface_tension: float = _param(0.0, "surface tension sigma (colour-field model); 0 disables it", "N/m", 0.0, 1e3)
     surface_threshold: float = _param(7.065, "apply surface tension where |grad c| exceeds this", "1/m", 0.0, 1e6)
-    integrator: str = _param("symplectic_euler", "time integrator",
-                             choices=("symplectic_euler", "explicit_euler"))
+    integrator: str = _param("symplectic_euler", "time integrator; explicit_euler (the paper's) gains energy on SPH, "
+                             f"so it runs at {EXPLICIT_EULER_STEP:g}x the CFL step and a frame that gains energy "
+                             "is retried", choices=("symplectic_euler", "explicit_euler"))
     cfl: float = _param(0.4, "CFL number: dt <= cfl*h/(c + v_max)", "", 0.01, 1.0)
     max_dt: float = _param(2e-3, "largest substep", "s", 1e-7, 1.0)
     frame_dt: float = _param(1.0 / 60.0, "output frame period (substeps per frame follow from dt)", "s", 1e-5, 1.0)

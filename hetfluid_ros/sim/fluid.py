@@ -109,7 +109,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
 def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3),
                         rho: wp.array(dtype=float), isolated_density: float,
                         dt: float, integrator: int, speed_limit: float,
-                        max_speed: wp.array(dtype=float), max_speed_all: wp.array(dtype=float),
+                        max_speed: wp.array(dtype=float),
                         max_accel: wp.array(dtype=float), bad_count: wp.array(dtype=int),
                         runaway: wp.array(dtype=int)):
     i = wp.tid()
@@ -124,18 +124,16 @@ def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), 
     speed = wp.length(v_new)
     accel = wp.length(ai)
     finite = wp.isfinite(speed) and wp.isfinite(x[i][0] + x[i][1] + x[i][2])
-    # max is order-independent, so these atomics keep runs reproducible
-    if finite:
-        wp.atomic_max(max_speed_all, 0, speed)
-    # a particle with nothing in its kernel (a splash drop in free fall) moves ballistically and
-    # exactly: its speed does not limit dt (it still counts against the runaway limit, which
-    # free fall never reaches)
+    # a particle with nothing in its kernel, fluid or wall (a splash drop in free fall), feels
+    # gravity alone and moves exactly: it can neither limit dt nor diverge, however long it falls;
+    # non-finite values always count
     if rho[i] > isolated_density or not finite:
+        # max is order-independent, so these atomics keep runs reproducible
         wp.atomic_max(max_speed, 0, speed)
         wp.atomic_max(max_accel, 0, accel)
-    if not finite or speed > speed_limit:
-        runaway[i] = 1
-        wp.atomic_add(bad_count, 0, 1)
+        if not finite or speed > speed_limit:
+            runaway[i] = 1
+            wp.atomic_add(bad_count, 0, 1)
 
 
 @wp.kernel
@@ -151,7 +149,7 @@ class FluidSolver:
     """Weakly compressible SPH substep on one model (Tait or Müller EOS).
 
     Monitors, per frame (:meth:`reset_monitors`): ``max_speed`` and ``max_accel`` over particles
-    with neighbours (the CFL limits), ``max_speed_all`` over every finite particle, ``bad_count``
+    with neighbours (the CFL limits), ``bad_count``
     (particle-substeps non-finite or above the speed limit) and ``runaway`` (per particle: 1 if it
     ever was, so a failure can name the particles and where they are).
     """
@@ -169,7 +167,6 @@ class FluidSolver:
         self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
         with wp.ScopedDevice(model.device):
             self.max_speed = wp.zeros(1, dtype=float)
-            self.max_speed_all = wp.zeros(1, dtype=float)
             self.max_accel = wp.zeros(1, dtype=float)
             self.bad_count = wp.zeros(1, dtype=int)
             self.runaway = wp.zeros(0, dtype=int)
@@ -185,7 +182,6 @@ class FluidSolver:
 
     def reset_monitors(self) -> None:
         self.max_speed.zero_()
-        self.max_speed_all.zero_()
         self.max_accel.zero_()
         self.bad_count.zero_()
         self.runaway.zero_()
@@ -243,13 +239,14 @@ class FluidSolver:
         if self.runaway.shape[0] != n:
             self.runaway = wp.zeros(n, dtype=int, device=self.model.device)
         wp.launch(integrate_particles, n, [state.x, state.v, state.a, state.rho, self.isolated_density, dt,
-                                           self.integrator, self.speed_limit, self.max_speed, self.max_speed_all,
+                                           self.integrator, self.speed_limit, self.max_speed,
                                            self.max_accel, self.bad_count, self.runaway],
                   device=self.model.device)
         bnd, m = self.boundary, self.model
         if bnd.count:
-            wp.launch(enforce_walls, n, [bnd.table.id, bnd.positions, bnd.wall_point, bnd.wall_normal,
-                                         bnd.wall_thickness, WALL_MARGIN * m.config.spacing, m.h, state.x, state.v],
+            wp.launch(enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid, bnd.solid_center,
+                                         bnd.solid_axes, bnd.solid_half, WALL_MARGIN * m.config.spacing, m.h,
+                                         state.x, state.v],
                       device=m.device)
 
     def substep(self, state: State, dt: float) -> None:

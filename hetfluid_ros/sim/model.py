@@ -49,7 +49,8 @@ class ModelBuilder:
     _static_points: list = field(default_factory=list)
     _static_friction: list = field(default_factory=list)
     _static_lattice: list = field(default_factory=list)  # True: lattice wall (psi = m); False: Akinci
-    _static_planes: list = field(default_factory=list)  # (surface points, normals, thickness) per item
+    _static_solids: list = field(default_factory=list)  # oriented boxes the lattice walls fill (sampling.Solid)
+    _static_solid_of: list = field(default_factory=list)  # per item: solid index of each sample (-1: none)
     statics: list = field(default_factory=list)
     bodies: list = field(default_factory=list)  # rigid.BodySpec, added to the World at start
 
@@ -64,16 +65,16 @@ class ModelBuilder:
         return len(pts)
 
     # -- static geometry ----------------------------------------------------------------------
-    def _add_static(self, name, kind, params, points, friction, lattice, planes=None, thickness=0.0):
-        """``planes``: (surface point, unit normal into the fluid) per sample, for the hard wall
-        constraint (fluid never closer than a quarter spacing to the face); None: no constraint."""
+    def _add_static(self, name, kind, params, points, friction, lattice, solids=()):
+        """``solids``: the oriented boxes (sampling.Solid) the item's samples fill, for the hard wall
+        constraint (fluid never closer than a quarter spacing to them); empty: no constraint."""
         if len(points) == 0:
             raise ValueError(f"static '{name}': sampling produced no boundary particles (too small?)")
         first = sum(len(p) for p in self._static_points)
         points = np.asarray(points, np.float64)
-        if planes is None:
-            planes = (points, np.zeros_like(points))
-        self._static_planes.append((planes[0], planes[1], np.full(len(points), float(thickness))))
+        index = sampling.solid_of_samples(points, list(solids)) if solids else np.full(len(points), -1)
+        self._static_solid_of.append(np.where(index >= 0, index + len(self._static_solids), -1))
+        self._static_solids.extend(solids)
         self._static_points.append(points)
         self._static_friction.append(np.full(len(points), float(friction)))
         self._static_lattice.append(np.full(len(points), lattice))
@@ -87,7 +88,7 @@ class ModelBuilder:
         t = self._thickness(thickness)
         pts = sampling.tank_walls(lo, hi, self.config.spacing, t, open_top)
         self._add_static(name, "tank", {"lo": lo, "hi": hi, "open_top": open_top, "thickness": t},
-                         pts, friction, True, sampling.tank_wall_planes(pts, lo, hi), t)
+                         pts, friction, True, sampling.tank_solids(lo, hi, t, open_top))
 
     def add_box(self, lo, hi, name="box", friction=1.0):
         """A solid box obstacle occupying [lo, hi]."""
@@ -96,7 +97,7 @@ class ModelBuilder:
             raise ValueError(f"box '{name}': hi must exceed lo on every axis")
         t = self._thickness(None)
         pts = sampling.solid_box_shell(lo, hi, self.config.spacing, t)
-        self._add_static(name, "box", {"lo": lo, "hi": hi}, pts, friction, True, sampling.box_shell_planes(pts, lo, hi), t)
+        self._add_static(name, "box", {"lo": lo, "hi": hi}, pts, friction, True, [sampling.box_solid(lo, hi)])
 
     def add_plane(self, point, normal, size, name="plane", friction=1.0):
         """A finite plane patch of ``size`` (su, sv) [m], solid behind its ``normal``."""
@@ -109,7 +110,7 @@ class ModelBuilder:
         t = self._thickness(None)
         pts = sampling.plane_patch(point, normal, size, self.config.spacing, t)
         self._add_static(name, "plane", {"point": point, "normal": normal / np.linalg.norm(normal),
-                                         "size": size}, pts, friction, True, sampling.plane_planes(pts, point, normal), t)
+                                         "size": size}, pts, friction, True, [sampling.plane_solid(point, normal, size, t)])
 
     def add_mesh(self, vertices, faces, name="mesh", friction=1.0):
         """A static triangle mesh (already in world coordinates), sampled as one surface layer."""
@@ -202,11 +203,12 @@ class Model:
             psi = akinci_psi(self.static_hash, self.boundary_positions, self.rest_density, self.h, self.density_scale)
             psi = np.where(lattice, self.particle_mass, psi.numpy())
             self.boundary_psi = wp.array(psi.astype(np.float32), dtype=float)
-            planes = builder._static_planes
-            self.wall_point = wp.array((_stack([p[0] for p in planes], (0, 3)) - self.origin).astype(np.float32),
-                                       dtype=wp.vec3)
-            self.wall_normal = wp.array(_stack([p[1] for p in planes], (0, 3)).astype(np.float32), dtype=wp.vec3)
-            self.wall_thickness = wp.array(_stack([p[2] for p in planes], (0,)).astype(np.float32), dtype=float)
+            solids = builder._static_solids
+            self.sample_solid = wp.array(_stack(builder._static_solid_of, (0,)).astype(np.int32), dtype=int)
+            self.solid_center = wp.array(np.array([c - self.origin for c, _, _ in solids], np.float32).reshape(-1, 3),
+                                         dtype=wp.vec3)
+            self.solid_axes = wp.array(np.array([a for _, a, _ in solids], np.float32).reshape(-1, 3, 3), dtype=wp.mat33)
+            self.solid_half = wp.array(np.array([hh for _, _, hh in solids], np.float32).reshape(-1, 3), dtype=wp.vec3)
 
     @property
     def fluid_count(self) -> int:

@@ -75,33 +75,46 @@ def plane_patch(point, normal, size, spacing: float, thickness: float) -> np.nda
     return np.asarray(point, float) + g[:, :1] * u + g[:, 1:2] * v + g[:, 2:3] * n
 
 
-def tank_wall_planes(points: np.ndarray, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-    """Wall face each tank sample belongs to: (surface points (n,3) [m], unit normals into the
-    fluid (n,3)), the nearest point of the inner region [lo, hi] and the direction to it."""
-    q = np.clip(points, lo, hi)
-    d = q - points
-    return q, d / np.linalg.norm(d, axis=1, keepdims=True)  # samples lie outside [lo, hi]: |d| > 0
+Solid = tuple  # (centre (3,), axes (3,3) rows = local x, y, z, half extents (3,)) [m]: an oriented box
 
 
-def box_shell_planes(points: np.ndarray, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest face of a solid box for each of its samples: (points on that face, outward normals)."""
+def box_solid(lo, hi) -> Solid:
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    depth = np.concatenate([points - lo, hi - points], axis=1)  # (n, 6): -x, -y, -z, +x, +y, +z faces
-    face = depth.argmin(axis=1)
-    axis, side = face % 3, np.where(face < 3, -1.0, 1.0)
-    rows = np.arange(len(points))
-    normal = np.zeros_like(points)
-    normal[rows, axis] = side
-    q = points.copy()
-    q[rows, axis] = np.where(side < 0, lo[axis], hi[axis])
-    return q, normal
+    return 0.5 * (lo + hi), np.eye(3), 0.5 * (hi - lo)
 
 
-def plane_planes(points: np.ndarray, point, normal) -> tuple[np.ndarray, np.ndarray]:
-    """The plane itself for each sample behind it: (projections onto the plane, its unit normal)."""
+def tank_solids(lo, hi, thickness: float, open_top: bool) -> list:
+    """The floor, four side walls (and the lid) of a tank with inner region [lo, hi] as solid boxes."""
+    lo, hi, t = np.asarray(lo, float), np.asarray(hi, float), float(thickness)
+    olo, ohi = lo - t, hi + t
+    top = hi[2] if open_top else ohi[2]
+    pieces = [box_solid(olo, [ohi[0], ohi[1], lo[2]])]  # floor
+    if not open_top:
+        pieces.append(box_solid([olo[0], olo[1], hi[2]], ohi))
+    pieces += [box_solid([olo[0], olo[1], lo[2]], [lo[0], ohi[1], top]), box_solid([hi[0], olo[1], lo[2]], [ohi[0], ohi[1], top]),
+               box_solid([lo[0], olo[1], lo[2]], [hi[0], lo[1], top]), box_solid([lo[0], hi[1], lo[2]], [hi[0], ohi[1], top])]
+    return pieces
+
+
+def plane_solid(point, normal, size, thickness: float) -> Solid:
+    """The slab behind a plane patch (as :func:`plane_patch` samples it)."""
     n = np.asarray(normal, float) / np.linalg.norm(normal)
-    q = points - ((points - np.asarray(point, float)) @ n)[:, None] * n
-    return q, np.broadcast_to(n, points.shape).copy()
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    center = np.asarray(point, float) - 0.5 * thickness * n
+    return center, np.stack([u, v, n]), np.array([size[0] / 2, size[1] / 2, thickness / 2])
+
+
+def solid_of_samples(points: np.ndarray, solids: list) -> np.ndarray:
+    """Index of the first solid that contains each sample (every sample lies in one)."""
+    out = np.full(len(points), -1, np.int64)
+    for k in range(len(solids) - 1, -1, -1):
+        c, axes, half = solids[k]
+        local = (points - c) @ axes.T
+        out[np.all(np.abs(local) <= half + 1e-9, axis=1)] = k
+    return out
 
 
 def mesh_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:

@@ -14,7 +14,7 @@ from .boundary import compute_boundary_forces
 from .budget import SPHERE_BYTES, Budget
 from .dfsph import DFSPHSolver
 from .fluid import FluidSolver
-from .config import JET_FACTOR, RUNAWAY_FACTOR
+from .config import EXPLICIT_EULER_STEP, JET_FACTOR, RUNAWAY_FACTOR
 from .model import EOS_TAIT, Model, expected_speed
 from .rigid.solver import RigidSolver
 from .rigid.spec import BodySpec
@@ -67,7 +67,7 @@ class World:
     """
 
     max_retries = 4  # dt/16: a frame that still diverges is a real instability
-    energy_gain_tolerance = 0.02  # explicit Euler: fraction of mechanical energy a run may gain
+    energy_gain_tolerance = 0.01  # explicit Euler: fraction of mechanical energy a run may gain
     retry_check_every = 32  # substeps between divergence checks while retrying (abort early)
 
     def __init__(self, model: Model, *, max_spheres_per_body: int = 20000, broad_phase=None,
@@ -88,7 +88,6 @@ class World:
         self.sound_speed = model.sound_speed  # [m/s] current; a fast Tait flow raises it
         self.expected_speed = model.expected_speed  # [m/s] undriven speed scale; edits raise it
         self._last_speed = float(np.linalg.norm(model.initial_fluid_velocities, axis=1).max(initial=0.0))
-        self._last_speed_all = self._last_speed  # incl. particles with no neighbours [m/s]
         self._last_accel = float(np.linalg.norm(model.config.gravity))
         self._energy_ref: float | None = None  # [J] after the last edit (explicit Euler guard)
         self._frame_info: dict = {}
@@ -116,6 +115,8 @@ class World:
         else:
             dt = cfg.cfl * m.h / (self.sound_speed + self._last_speed)
             dt = min(dt, 0.25 * math.sqrt(m.h / max(self._last_accel, 1e-9)))
+            if cfg.integrator == "explicit_euler" and self.state.count:  # an SPH instability, not a body one
+                dt *= EXPLICIT_EULER_STEP
         if cfg.viscosity > 0:
             dt = min(dt, 0.125 * m.h * m.h * m.rest_density / cfg.viscosity)
         return min(dt, cfg.max_dt) * self.dt_scale
@@ -152,7 +153,6 @@ class World:
             self.dt_scale *= 0.5
         if self.state.count:
             self._last_speed = float(self.solver.max_speed.numpy()[0])
-            self._last_speed_all = float(self.solver.max_speed_all.numpy()[0])
             self._last_accel = float(self.solver.max_accel.numpy()[0])
         if retries == 0:
             self.dt_scale = min(1.0, self.dt_scale * 2.0)  # undo one cut per good frame

@@ -90,7 +90,7 @@ def load_scene(name_or_path: str, overrides: Mapping[str, Any] | None = None, bu
         source, base = f"builtin:{name_or_path}", Path(str(root))
     else:
         path = Path(name_or_path)
-        if not path.is_file():
+        if not is_file(path):
             raise SceneError(f"scene {name_or_path!r}: not a built-in scene ({', '.join(BUILTIN_SCENES)}) "
                              "and no such file")
         try:
@@ -267,7 +267,7 @@ def _body_items(item, where, source, base, budget: Budget, present: int) -> list
     if shape == "mesh":
         mesh_path = Path(str(_required(item, "mesh", where, source)))
         mesh_path = mesh_path if mesh_path.is_absolute() else base / mesh_path
-        if not mesh_path.is_file():
+        if not is_file(mesh_path):
             raise SceneError(f"{source}: {where}.mesh: no such mesh file {str(mesh_path)!r}")
         mesh_path = str(mesh_path)
     elif "mesh" in item:
@@ -346,13 +346,22 @@ def _matrix_quat(m) -> tuple:
     return tuple(float(v) for v in q)
 
 
+def is_file(path: Path) -> bool:
+    """Whether ``path`` names a readable file; False (not an OSError) for names the file system
+    refuses, such as one too long."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
+
+
 def _load_mesh(spec, where, source, base):
     import trimesh  # local: only mesh scenes pay for the import
 
     path = Path(str(_required(spec, "file", where, source)))
     path = path if path.is_absolute() else base / path
-    if not path.is_file():
-        raise SceneError(f"{source}: {where}.file: no such mesh file {str(path)!r}")
+    if not is_file(path):
+        raise SceneError(f"{source}: {where}.file: no such mesh file {str(path)[:200]!r}")
     try:
         mesh = trimesh.load(str(path), force="mesh")
     except Exception as exc:  # trimesh raises many types for broken files
