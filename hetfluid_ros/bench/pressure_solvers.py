@@ -15,6 +15,7 @@ import json
 import math
 import time
 
+from .report import write_result
 from .validate import DAM_A, G, case_dam_break
 
 SETTINGS = {
@@ -69,9 +70,7 @@ def main(argv=None) -> int:
         rows[name] = run_setting(SETTINGS[name], args.device, args.quick)
         print(name, json.dumps({k: (round(v, 5) if isinstance(v, float) else v) for k, v in rows[name].items()}),
               flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
+    write_result(rows, args.json, echo=False)
     return 0
 
 
