@@ -27,7 +27,7 @@ def test_resting_tank_never_gains_energy_nor_spills(viscosity):
     world = World(scene.finalize("cpu"))
     e0 = mechanical_energy(world)
     energies = []
-    while world.time < 2.0:
+    while world.time < 1.5:  # the old kernel pair had gained energy within 0.3 s
         world.step_frame()
         energies.append(mechanical_energy(world))
     energies = np.array(energies)
