@@ -148,3 +148,12 @@ def test_on_cuda_device_bytes_are_checked_against_the_device(monkeypatch):
     b.check_memory("fits", 1, 80 * B.MIB, "cuda:0")  # the device bytes do not count against host RAM
     with pytest.raises(B.BudgetError, match=r"about 95 MiB of cuda:0 memory, but only 100 MiB is free"):
         b.check_memory("too big", 1, 95 * B.MIB, "cuda:0")
+
+
+def test_a_box_beyond_the_float_range_is_refused_with_a_count():
+    """1e300 m extents make a particle count past 1e308: the message must still say it (fuzzing
+    found an OverflowError here)."""
+    from hetfluid_ros.sim.budget import Budget, BudgetError
+
+    with pytest.raises(BudgetError, match="about 1e3"):
+        Budget().check_fluid_box("box", (0.0, 0.0, 0.0), (0.25, 2e4, 1e300), 0.01)

@@ -170,7 +170,10 @@ def mesh_counts(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> tupl
 
 
 def _count(n: int) -> str:
-    return f"{n:,}" if n < 10**15 else f"{float(n):.3g}"
+    """A count for a message; beyond the float range (1e308) only its order of magnitude."""
+    if n < 10**15:
+        return f"{n:,}"
+    return f"{float(n):.3g}" if n < 10**300 else f"about 1e{len(str(n)) - 1}"
 
 
 # -- free memory --------------------------------------------------------------------------------------
