@@ -198,6 +198,10 @@ class FluidSolver:
                   device=m.device)
         return float(wp.utils.array_sum(self._energy))
 
+    def frame_info(self) -> dict:
+        """Solver figures for the World's frame info (WCSPH has none; DFSPH reports its iterations)."""
+        return {}
+
     def runaway_particles(self) -> np.ndarray:
         """Indices of the particles flagged non-finite or too fast since :meth:`reset_monitors`."""
         return np.flatnonzero(self.runaway.numpy())

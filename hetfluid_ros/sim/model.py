@@ -167,17 +167,16 @@ class Model:
 
         # weak or zero gravity still needs a stiff EOS: scale by at least standard gravity
         g = max(float(np.linalg.norm(cfg.gravity)), STANDARD_GRAVITY)
-        self.lowest_point = float(min(fluid[:, 2].min(initial=np.inf), pts[:, 2].min(initial=np.inf)))
-        # "up" is against gravity (z without gravity); potential energies are measured from the
-        # scene's lowest point along it, so mechanical energies are positive and comparable
+        # "up" is against gravity (z without gravity); heights along it are measured from the scene's
+        # lowest fluid or static point, for free-fall speeds and positive, comparable potential energies
         g_norm = float(np.linalg.norm(cfg.gravity))
         self.up = -np.asarray(cfg.gravity, float) / g_norm if g_norm > 0 else np.array([0.0, 0.0, 1.0])
-        self.lowest_height = float(min((fluid @ self.up).min(initial=np.inf), (pts @ self.up).min(initial=np.inf)))
-        if not np.isfinite(self.lowest_height):
-            self.lowest_height = 0.0
-        self.expected_speed = max([expected_speed(fluid, vel, self.lowest_point, cfg.gravity)] +
-                                  [expected_speed(np.array([b.position]) - self.origin, np.array([b.linear_velocity]),
-                                                  self.lowest_point, cfg.gravity) for b in builder.bodies])
+        heights = np.concatenate([fluid @ self.up, pts @ self.up])
+        self._has_floor = len(heights) > 0  # nothing to fall onto: no free-fall term
+        self.lowest_height = float(heights.min()) if self._has_floor else 0.0
+        self.expected_speed = max([self.expected_speed_of(fluid, vel)] +
+                                  [self.expected_speed_of(np.array([b.position]) - self.origin,
+                                                          np.array([b.linear_velocity])) for b in builder.bodies])
         self.eos = EOS_TAIT if cfg.eos == "tait" else EOS_MUELLER
         if self.eos == EOS_MUELLER:
             self.sound_speed = math.sqrt(cfg.mueller_stiffness)  # the user's k fixes it
@@ -185,7 +184,6 @@ class Model:
             self.sound_speed = max(cfg.sound_speed,
                                    cfg.sound_speed_factor * math.sqrt(g * max(self.fluid_height, cfg.spacing)),
                                    self.expected_speed / cfg.max_mach)
-        self.tait_stiffness = tait_stiffness(cfg, self.sound_speed)
         self.max_speed = cfg.max_speed  # fixed runaway limit [m/s]; 0 = automatic (World.runaway_speed)
 
         self.statics = list(builder.statics)
@@ -209,6 +207,15 @@ class Model:
                                          dtype=wp.vec3)
             self.solid_axes = wp.array(np.array([a for _, a, _ in solids], np.float32).reshape(-1, 3, 3), dtype=wp.mat33)
             self.solid_half = wp.array(np.array([hh for _, _, hh in solids], np.float32).reshape(-1, 3), dtype=wp.vec3)
+
+    def expected_speed_of(self, points: np.ndarray, velocities: np.ndarray) -> float:
+        """Fastest speed [m/s] that matter at ``points`` (n,3, local frame) with ``velocities`` (n,3)
+        can reach undriven: its fastest speed plus free fall from its top to the scene's lowest point."""
+        if len(points) == 0:
+            return 0.0
+        v0 = float(np.linalg.norm(velocities, axis=1).max())
+        drop = max(float((points @ self.up).max()) - self.lowest_height, 0.0) if self._has_floor else 0.0
+        return v0 + math.sqrt(2.0 * float(np.linalg.norm(self.config.gravity)) * drop)
 
     @property
     def fluid_count(self) -> int:
@@ -241,17 +248,6 @@ def _stack(parts: list, empty_shape: tuple) -> np.ndarray:
 def tait_stiffness(cfg: SolverConfig, sound_speed: float) -> float:
     """Tait B = rho0 c0^2 / gamma [Pa]."""
     return cfg.rest_density * sound_speed**2 / cfg.tait_gamma
-
-
-def expected_speed(points: np.ndarray, velocities: np.ndarray, lowest_point: float, gravity) -> float:
-    """Fastest speed [m/s] that matter at ``points`` (n,3) with ``velocities`` (n,3) can reach
-    undriven: its fastest speed plus free fall from its top down to ``lowest_point`` [m] (the
-    lowest fluid or static point of the scene)."""
-    if len(points) == 0:
-        return 0.0
-    v0 = float(np.linalg.norm(velocities, axis=1).max())
-    drop = max(float(points[:, 2].max()) - lowest_point, 0.0) if np.isfinite(lowest_point) else 0.0
-    return v0 + math.sqrt(2.0 * float(np.linalg.norm(gravity)) * drop)
 
 
 def _vec3(value, label) -> np.ndarray:

@@ -15,7 +15,8 @@ from .budget import SPHERE_BYTES, Budget
 from .dfsph import DFSPHSolver
 from .fluid import FluidSolver
 from .config import EXPLICIT_EULER_STEP, JET_FACTOR, RUNAWAY_FACTOR
-from .model import EOS_TAIT, Model, expected_speed
+from .model import EOS_TAIT, Model
+from .rigid.bodies import quat_to_matrix_np, rotate_np
 from .rigid.solver import RigidSolver
 from .rigid.spec import BodySpec
 from .state import State
@@ -130,8 +131,9 @@ class World:
         # body edits first: carving fluid out of a new body replaces the state (and reallocates
         # the snapshot), so the snapshot a retry restores must be taken after it
         self._sync_boundary()
-        self._adapt_sound_speed()
-        self.solver.speed_limit = self.runaway_speed()
+        plausible = self.plausible_speed()
+        self._adapt_sound_speed(plausible)
+        self.solver.speed_limit = self.runaway_speed(plausible)
         guard_energy = self.model.config.integrator == "explicit_euler"
         if guard_energy and self._energy_ref is None:
             self._energy_ref = self.mechanical_energy()
@@ -163,16 +165,16 @@ class World:
         self._frame_info = dict(info, dt=dt, substeps=substeps, retries=retries, wall_ms=1e3 * wall,
                                 broad_phase=self.model.config.broad_phase, bodies=len(rigid.records),
                                 sound_speed=self.sound_speed, runaway_speed=self.solver.speed_limit,
-                                **(self.solver.frame_info() if hasattr(self.solver, "frame_info") else {}))
+                                **self.solver.frame_info())
         return FrameStats(self.frame, self.time, substeps, dt, retries, self._last_speed, wall)
 
     def plausible_speed(self) -> float:
         """Fastest speed [m/s] a physical flow reaches now: twice (splash jets) the larger of the
-        expected undriven speed and the fastest body (bodies drive the fluid)."""
-        body_v = self.rigid.velocities()[0] if self.rigid.records else np.zeros((0, 3))
-        return JET_FACTOR * max(self.expected_speed, float(np.linalg.norm(body_v, axis=1).max(initial=0.0)))
+        expected undriven speed and the fastest dynamic body (bodies drive the fluid)."""
+        fastest_body = float(np.linalg.norm(self.rigid.pack().v, axis=1).max(initial=0.0))
+        return JET_FACTOR * max(self.expected_speed, fastest_body)
 
-    def _adapt_sound_speed(self) -> None:
+    def _adapt_sound_speed(self, plausible: float) -> None:
         """Tait: keep the last frame's flow below ``max_mach`` (raise c; relax 5% a frame).
 
         Only plausible speeds count: a blow-up must not raise c (and so shrink dt) after itself.
@@ -180,19 +182,19 @@ class World:
         m = self.model
         if m.eos != EOS_TAIT:
             return
-        target = max(m.sound_speed, min(self._last_speed, self.plausible_speed()) / m.config.max_mach)
+        target = max(m.sound_speed, min(self._last_speed, plausible) / m.config.max_mach)
         c = target if target > self.sound_speed else max(target, 0.95 * self.sound_speed)
         if c != self.sound_speed:
             self.sound_speed = c
             self.solver.set_sound_speed(c)
 
-    def runaway_speed(self) -> float:
+    def runaway_speed(self, plausible: float | None = None) -> float:
         """Speed [m/s] above which a fluid particle counts as diverged in the coming frame:
         ``config.max_speed``, or RUNAWAY_FACTOR times the larger of the scene's sound speed and
         the plausible speed (fixed by the scene and its bodies, not by the flow itself)."""
         if self.model.max_speed:
             return self.model.max_speed
-        return RUNAWAY_FACTOR * max(self.model.sound_speed, self.plausible_speed())
+        return RUNAWAY_FACTOR * max(self.model.sound_speed, self.plausible_speed() if plausible is None else plausible)
 
     def mechanical_energy(self) -> float:
         """Kinetic (incl. rotation) plus potential energy [J] of fluid and dynamic bodies,
@@ -200,8 +202,6 @@ class World:
         m, a = self.model, self.rigid.arrays
         energy = self.solver.mechanical_energy(self.state)
         if a.n:
-            from .rigid.bodies import quat_to_matrix_np
-
             r = quat_to_matrix_np(a.q)
             w_body = np.einsum("nji,nj->ni", r, a.w)
             energy += float(0.5 * (a.mass * (a.v * a.v).sum(axis=1)).sum()
@@ -325,9 +325,8 @@ class World:
         local = self._to_local(spec)
         self.rigid.add(local)
         self._energy_ref = None
-        m = self.model
-        self.expected_speed = max(self.expected_speed, expected_speed(
-            np.array([local.position], float), np.array([spec.linear_velocity], float), m.lowest_point, m.config.gravity))
+        self.expected_speed = max(self.expected_speed, self.model.expected_speed_of(
+            np.array([local.position], float), np.array([spec.linear_velocity], float)))
 
     def _to_local(self, spec: BodySpec) -> BodySpec:
         """The spec in the model's local frame (a copy), or the spec itself near the world origin."""
@@ -374,8 +373,6 @@ class World:
     def body_centers_of_mass(self) -> np.ndarray:
         """World centres of mass (n,3) float64 [m] in :meth:`body_names` order."""
         names, pos, quat = self.body_poses()
-        from .rigid.bodies import rotate_np
-
         offsets = np.array([shape.com_in_source for _, shape in self.rigid.records.values()]).reshape(-1, 3)
         return pos + rotate_np(quat, offsets) if len(names) else np.zeros((0, 3))
 
@@ -403,15 +400,14 @@ class World:
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValueError("fluid box: lo and hi must be 3 finite numbers each")
-        lo, hi = lo - self.model.origin, hi - self.model.origin
         if np.any(hi <= lo):
             raise ValueError(f"fluid box: hi {hi.tolist()} must exceed lo {lo.tolist()} on every axis")
         self.budget.check_fluid_box(f"fluid box {lo.tolist()}..{hi.tolist()}", lo, hi, self.model.config.spacing,
                                     self.state.count + self.model.boundary_count, self.model.device)
-        pts = sampling.fluid_box(lo, hi, self.model.config.spacing)
+        origin = self.model.origin  # the lattice is sampled in the model's local frame
+        pts = sampling.fluid_box(lo - origin, hi - origin, self.model.config.spacing)
         vel = np.broadcast_to(np.asarray(velocity, float), pts.shape)
-        self.expected_speed = max(self.expected_speed, expected_speed(pts, vel, self.model.lowest_point,
-                                                                      self.model.config.gravity))
+        self.expected_speed = max(self.expected_speed, self.model.expected_speed_of(pts, vel))
         self._replace_state(np.concatenate([self._local_positions(), pts]), np.concatenate([self.velocities(), vel]))
         return len(pts)
 
