@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from ..sim.budget import Budget
+from ..sim.probes import ProbeSeries
 from ..sim.device import resolve_device
 from ..sim.scenes import SceneError, load_scene
 from ..sim.world import SimulationDiverged, World
@@ -53,7 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=_number(int, 1, "an integer >= 1", True), help="number of output frames (>= 1)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a solver parameter, e.g. --set spacing=0.01 (repeatable)")
-    p.add_argument("--json", help="write a run summary to this file")
+    p.add_argument("--json", help="write a run summary to this file (with the scene's probe readings per frame)")
+    p.add_argument("--probes-csv", metavar="FILE", help="write the scene's probe and gauge readings per frame to this "
+                   "CSV (time_s, then one column per probe [Pa] or gauge [m])")
     p.add_argument("--mcap", help="record clouds, body poses and markers to this MCAP file (the node's layout); "
                    "an existing file is refused unless --force")
     p.add_argument("--force", action="store_true", help="let --mcap replace an existing file")
@@ -111,6 +114,9 @@ def main(argv=None) -> int:
             recording = OfflineRecording(args.mcap, args.scene, scene, device, world, parse_overrides(args.set))
         except OSError as exc:
             return _error(f"--mcap {args.mcap}: {exc.strerror or exc}")
+    if args.probes_csv and world.probes.empty:
+        return _error(f"--probes-csv {args.probes_csv}: the scene has no probes (see docs/scene_format.md)")
+    probes = None if world.probes.empty else ProbeSeries(world.probes.names())
     frame_dt = model.config.frame_dt
     frames = args.steps if args.steps is not None else max(1, round((args.duration or scene.duration) / frame_dt))
     print(f"scene {scene.name}: {model.fluid_count} fluid + {model.boundary_count} boundary particles "
@@ -129,6 +135,8 @@ def main(argv=None) -> int:
                 solver_load["density_iterations"] += info["dfsph_density_iterations"] * stats.substeps
                 solver_load["divergence_iterations"] += info["dfsph_divergence_iterations"] * stats.substeps
                 solver_load.update({k_: v for k_, v in info.items() if k_.endswith("_residual")})
+            if probes is not None:
+                probes.add(world.time, world.probe_readings())
             if recording is not None:
                 recording.after_frame(stats)
             if not args.quiet and (k % 10 == 0 or k == frames - 1):
@@ -153,6 +161,8 @@ def main(argv=None) -> int:
         **_solver_summary(solver_load),
         "outcome": "diverged" if failure else "completed", "error": failure,
     }
+    if probes is not None:
+        summary["probes"] = probes.summary()
     if failure:
         print(f"\n{PROG}: error: {failure}", file=sys.stderr)
     else:
@@ -164,6 +174,12 @@ def main(argv=None) -> int:
         except OSError as exc:
             return _error(f"--json {args.json}: {exc.strerror or exc}")
         print(f"summary written to {args.json}")
+    if args.probes_csv:
+        try:
+            probes.write_csv(args.probes_csv)
+        except OSError as exc:
+            return _error(f"--probes-csv {args.probes_csv}: {exc.strerror or exc}")
+        print(f"probe readings written to {args.probes_csv}")
     return 3 if failure else 0
 
 

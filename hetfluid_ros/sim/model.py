@@ -18,6 +18,7 @@ from .boundary import akinci_psi
 from .config import SolverConfig
 from .hashing import SpatialHash
 from .kernels import density_scale, lattice_spiky_moment
+from .probes import HeightGauge, PressureProbe
 from .state import State
 
 EOS_TAIT = 0
@@ -53,6 +54,8 @@ class ModelBuilder:
     _static_solid_of: list = field(default_factory=list)  # per item: solid index of each sample (-1: none)
     statics: list = field(default_factory=list)
     bodies: list = field(default_factory=list)  # rigid.BodySpec, added to the World at start
+    probes: list = field(default_factory=list)  # probes.PressureProbe
+    gauges: list = field(default_factory=list)  # probes.HeightGauge
 
     # -- fluid --------------------------------------------------------------------------------
     def add_fluid_box(self, lo, hi, velocity=(0.0, 0.0, 0.0)) -> int:
@@ -132,6 +135,26 @@ class ModelBuilder:
             raise ValueError(f"add_body: expected a BodySpec, got {type(spec).__name__}")
         self.bodies = [b for b in self.bodies if b.name != spec.name] + [spec]
 
+    # -- sensors ------------------------------------------------------------------------------
+    def add_pressure_probe(self, name, position, radius=None) -> None:
+        """A pressure probe at ``position`` [m] (a point on a wall face) weighting the fluid within
+        ``radius`` [m] (default: the kernel radius); see :mod:`.probes`."""
+        radius = self.config.kernel_radius if radius is None else float(radius)
+        if not (math.isfinite(radius) and radius > 0):
+            raise ValueError(f"probe {name!r}: radius must be positive, got {radius!r}")
+        self._check_sensor_name(name)
+        self.probes.append(PressureProbe(str(name), tuple(_vec3(position, f"probe {name!r}: position")), radius))
+
+    def add_height_gauge(self, name, x, y) -> None:
+        """A free-surface height gauge on the vertical line (x, y) [m]; see :mod:`.probes`."""
+        xy = _vec3((x, y, 0.0), f"gauge {name!r}: x, y")
+        self._check_sensor_name(name)
+        self.gauges.append(HeightGauge(str(name), float(xy[0]), float(xy[1])))
+
+    def _check_sensor_name(self, name) -> None:
+        if name in [s.name for s in self.probes + self.gauges]:
+            raise ValueError(f"probe {name!r}: duplicate probe or gauge name")
+
     # -- finalize -----------------------------------------------------------------------------
     def finalize(self, device="cpu") -> "Model":
         return Model(self, device)
@@ -187,6 +210,7 @@ class Model:
         self.max_speed = cfg.max_speed  # fixed runaway limit [m/s]; 0 = automatic (World.runaway_speed)
 
         self.statics = list(builder.statics)
+        self.probes, self.gauges = tuple(builder.probes), tuple(builder.gauges)
         self.initial_bodies = tuple(builder.bodies)  # world frame
         self.boundary_positions_host = pts  # local frame
         self.boundary_count = len(pts)

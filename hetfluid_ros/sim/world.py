@@ -16,6 +16,7 @@ from .dfsph import DFSPHSolver
 from .fluid import FluidSolver
 from .config import EXPLICIT_EULER_STEP, JET_FACTOR, RUNAWAY_FACTOR
 from .model import EOS_TAIT, Model
+from .probes import ProbeSet
 from .rigid.bodies import quat_to_matrix_np, rotate_np
 from .rigid.solver import RigidSolver
 from .rigid.spec import BodySpec
@@ -92,6 +93,7 @@ class World:
         self._last_accel = float(np.linalg.norm(model.config.gravity))
         self._energy_ref: float | None = None  # [J] after the last edit (explicit Euler guard)
         self._frame_info: dict = {}
+        self.probes = ProbeSet(model, model.probes, model.gauges)
         for spec in getattr(model, "initial_bodies", ()):
             self.add_body(spec)
 
@@ -451,6 +453,11 @@ class World:
                        m.config.viscosity, m.h, m.gradient_correction, self.solver.contact_range, self.solver.contact_k,
                        self.solver.contact_c, out], device=m.device)
         return out.numpy().astype(np.float64)
+
+    def probe_readings(self) -> dict[str, float]:
+        """The scene's probes and gauges now: {name: wall pressure [Pa] or surface height [m]}
+        (fluid pressures as of the last force evaluation; see :mod:`.probes`)."""
+        return self.probes.read(self.state, self.solver)
 
     def positions(self) -> np.ndarray:
         """Fluid positions (n,3) [m], world frame: float32, or float64 for a scene far from the origin."""

@@ -10,6 +10,7 @@ container holds is reported in :attr:`Scene.warnings` (see :mod:`.containment`).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -44,6 +45,7 @@ class Scene:
     fluid: list = field(default_factory=list)
     static: list = field(default_factory=list)
     bodies: list = field(default_factory=list)  # rigid.BodySpec
+    probes: list = field(default_factory=list)  # {"kind": "pressure"|"height", "name", ...}
     source: str = ""
     raw: dict = field(default_factory=dict)
     budget: Budget = field(default_factory=Budget)
@@ -68,6 +70,11 @@ class Scene:
                 b.add_mesh(item["vertices"], item["faces"], name=item["name"], friction=item["friction"])
         for spec in self.bodies:
             b.add_body(spec)
+        for item in self.probes:
+            if item["kind"] == "pressure":
+                b.add_pressure_probe(item["name"], item["position"], item["radius"])
+            else:
+                b.add_height_gauge(item["name"], item["x"], item["y"])
         return b
 
     def finalize(self, device="cpu"):
@@ -112,7 +119,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
     budget = budget or Budget()
     if not isinstance(data, dict):
         raise SceneError(f"{source}: the top level must be a mapping")
-    _only(data, {"name", "description", "duration", "parameters", "fluid", "static", "bodies"}, "", source)
+    _only(data, {"name", "description", "duration", "parameters", "fluid", "static", "bodies", "probes"}, "", source)
     params = dict(_mapping(data.get("parameters", {}), "parameters", source))
     params.update(overrides or {})
     try:
@@ -136,6 +143,11 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
                 raise SceneError(f"{source}: bodies[{k}].name: duplicate body name {spec.name!r}")
             names.add(spec.name)
             scene.bodies.append(spec)
+    for k, item in enumerate(_sequence(data.get("probes", []), "probes", source)):
+        probe = _probe_item(item, f"probes[{k}]", source)
+        if probe["name"] in [p["name"] for p in scene.probes]:
+            raise SceneError(f"{source}: probes[{k}].{probe['kind']}.name: duplicate probe name {probe['name']!r}")
+        scene.probes.append(probe)
     scene.estimate_bytes = _check_particle_budget(scene)
     scene.warnings = _unheld_fluid(scene)
     return scene
@@ -238,6 +250,32 @@ def _static_item(item, where, source, base):
     else:
         out["vertices"], out["faces"] = _load_mesh(spec, where, source, base)
     return out
+
+
+PROBE_KEYS = {"pressure": {"name", "position", "radius"}, "height": {"name", "x", "y"}}
+PROBE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")  # a ROS topic token: the node publishes on ~/probes/<name>
+
+
+def _probe_item(item, where, source):
+    item = _mapping(item, where, source)
+    if len(item) != 1 or next(iter(item)) not in PROBE_KEYS:
+        raise SceneError(f"{source}: {where}: must be exactly one of {', '.join(PROBE_KEYS)}")
+    kind, spec = next(iter(item.items()))
+    where = f"{where}.{kind}"
+    spec = _mapping(spec, where, source)
+    _only(spec, PROBE_KEYS[kind], where, source)
+    name = _required(spec, "name", where, source)
+    if not isinstance(name, str) or not PROBE_NAME.fullmatch(name):
+        raise SceneError(f"{source}: {where}.name: expected letters, digits and '_', starting with a letter "
+                         f"(it names a ROS topic), got {_short(name)}")
+    if kind == "pressure":
+        radius = spec.get("radius")
+        return {"kind": kind, "name": name,
+                "position": _position(_required(spec, "position", where, source), f"{where}.position", source),
+                "radius": None if radius is None else _positive(radius, f"{where}.radius", source)}
+    xy = [_number(_required(spec, a, where, source), f"{where}.{a}", source) for a in ("x", "y")]
+    _position(xy + [0.0], where, source)
+    return {"kind": kind, "name": name, "x": xy[0], "y": xy[1]}
 
 
 BODY_KEYS = {"name", "shape", "size", "mesh", "position", "orientation", "rotation_rpy_deg", "linear_velocity",
