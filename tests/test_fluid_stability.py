@@ -184,3 +184,33 @@ def test_a_scene_far_from_the_origin_behaves_like_one_at_it():
     assert energy == pytest.approx(energy0, rel=0.01)
     assert far.body_poses()[1][0] - near.body_poses()[1][0] == pytest.approx((1e5, 0.0, 0.0), abs=1e-3)
     assert far.body_specs()[0].position == pytest.approx((1e5 + 0.4, 0.025, 0.3))
+
+
+def test_wall_constraint_keeps_particles_in_a_corner_distinct():
+    """Fluid pushed into a tank corner leaves the three walls mirrored, not projected: projecting
+    put all 125 particles of the corner onto one point, whose Tait pressure then shot them apart."""
+    import warp as wp
+
+    from hetfluid_ros.sim.boundary import WALL_MARGIN, enforce_walls
+
+    dx = 0.02
+    b = ModelBuilder(SolverConfig(spacing=dx, viscosity=0.5))
+    b.add_tank((0, 0, 0), (0.3, 0.3, 0.3))
+    b.add_fluid_box((0, 0, 0), (0.1, 0.1, 0.1))
+    world = World(b.finalize("cpu"))
+    n = world.state.count
+    x = np.random.default_rng(0).uniform(-0.05 * dx, 0.2 * dx, (n, 3)).astype(np.float32)
+    v = np.full((n, 3), -0.5, np.float32)  # into the corner
+    xs, vs = wp.array(x, dtype=wp.vec3, device="cpu"), wp.array(v, dtype=wp.vec3, device="cpu")
+    bnd = world.solver.boundary
+    wp.launch(enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid, bnd.solid_center,
+                                 bnd.solid_axes, bnd.solid_half, WALL_MARGIN * dx, world.model.h, xs, vs],
+              device="cpu")
+    y = xs.numpy()
+    assert (y >= WALL_MARGIN * dx * (1 - 1e-4)).all()  # out of all three walls' margins
+    assert (vs.numpy() >= 0).all()  # velocity into each wall removed
+
+    def closest_pair(p):
+        return (np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(n)).min()
+
+    assert closest_pair(y) >= 0.99 * closest_pair(x)

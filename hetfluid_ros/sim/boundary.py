@@ -104,8 +104,11 @@ def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), sample_so
                   solid_half: wp.array(dtype=wp.vec3), margin: float, h: float,
                   x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
     """Hard non-penetration: a particle inside (or closer than ``margin`` to) the solid box of a
-    wall sample within h leaves it through the nearest face, onto the margin, and loses its
-    velocity into that face (inelastic, frictionless).
+    wall sample within h leaves it through the nearest face, mirrored about the margin plane, and
+    loses its velocity into that face (inelastic, frictionless). Mirroring rather than projecting
+    onto the plane keeps distinct particles distinct: a projection maps every particle in a
+    corner onto one point (and along an edge onto one line), and Tait pressure then fires the
+    coincident pair apart at many times the flow speed.
 
     Pressure and the contact spring scale with the sound speed, so a soft EOS, an impact near
     Mach 0.5 or a heavy body could push fluid through a wall only h thick; this constraint holds
@@ -133,7 +136,7 @@ def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), sample_so
                     a = 2
                 side = wp.sign(p[a])
                 n = side * wp.vec3(axes[a, 0], axes[a, 1], axes[a, 2])  # outward normal of that face
-                xi = xi + depth[a] * n
+                xi = xi + (2.0 * depth[a]) * n
                 vn = wp.dot(vi, n)
                 if vn < 0.0:
                     vi = vi - vn * n
