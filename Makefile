@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
-	$(BIN)/pip install -e '.[test]'
+	$(BIN)/pip install -e '.[test,plot]'
 	touch $(STAMP)
 
 # The node, headless, on the demo scene: bodies spawned through its ~/spawn topic, recorded to

@@ -29,7 +29,9 @@ setup(
         "ros-jazzy-common-interfaces==5.3.6",
     ],
     # rosbags: an independent ROS 2 bag/MCAP reader that checks our recordings decode
-    extras_require={"test": ["pytest==9.2.0", "rosbags==0.11.9", "hypothesis==6.170.15"]},
+    # plot: figures with axis titles, legends and colour bars (the built-in plotter is the fallback)
+    extras_require={"test": ["pytest==9.2.0", "rosbags==0.11.9", "hypothesis==6.170.15"],
+                    "plot": ["matplotlib==3.11.2"]},
     zip_safe=True,
     maintainer="hetfluid_ros developers",
     description="GPU SPH fluid + rigid-body simulation node for ROS 2 Jazzy (NVIDIA Warp).",

@@ -3,6 +3,7 @@
   hetfluid-bench validate [--case NAME] [--device D] [--quick] [--set NAME=VALUE] [--json F]
   hetfluid-bench perf [--particles N] [--frames F] [--device D] [--compare-example] [--json F]
   hetfluid-bench stress [--case NAME] [--quick] [--device D] [--json F] [--markdown F] [--list]
+  hetfluid-bench pareto [--case NAME] [--quick | --size S] [--device D] [--json F] [--out DIR] [--max-wall S]
 """
 
 from __future__ import annotations
@@ -55,6 +56,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", help="write the results to this file")
     s.add_argument("--markdown", help="write the table to this Markdown file")
     s.add_argument("--list", action="store_true", help="list the cases with their bounds and exit")
+    r = sub.add_parser("pareto", help="run time against error: resolution ladder and one-factor sweeps per case")
+    r.add_argument("--case", action="append", help="dam_break, hydrostatic, impact_pressure, floating_box, "
+                                                   "restitution (repeatable; default: all)")
+    r.add_argument("--quick", action="store_true", help="two resolutions and one factor, short runs (the test suite)")
+    r.add_argument("--size", default="default", choices=("quick", "default", "fine"),
+                   help="ladder size: default fits the 2-core CPU, fine is meant for a GPU")
+    r.add_argument("--device", default="auto")
+    r.add_argument("--json", help="write the results here (default: DIR/pareto_cpu|gpu.json with --out)")
+    r.add_argument("--out", metavar="DIR", help="write one PNG per case here (error against cost, log-log)")
+    r.add_argument("--max-wall", type=float, metavar="S", help="start no run after S seconds (the rest is listed)")
     return p
 
 
@@ -117,6 +128,10 @@ def main(argv=None) -> int:
         return 2
     if args.suite == "stress":
         return _stress(args, device)
+    if args.suite == "pareto":
+        from . import pareto
+
+        return pareto.main_args(args, device)
     if args.suite == "validate":
         cases = _cases()
         try:

@@ -71,8 +71,8 @@ class LinePlot:
             self._stamp(int(round(a)) - radius, int(round(b)) - radius, disk, color)
         self.series.append(color)
 
-    def save(self, path):
-        write_png(path, self.img)
+    def save(self, path, text: dict | None = None):
+        write_png(path, self.img, text)
 
     # -- raster primitives ---------------------------------------------------------------------
     def _segment(self, u0, v0, u1, v1, color, thick=0):

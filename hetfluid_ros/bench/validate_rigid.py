@@ -73,6 +73,7 @@ def floating_draft(device: str, quick: bool, coupling: str, duration: float | No
     """Settle the floating_box scene and measure the box's mean draft over the last 40 %."""
     spacing = 0.02 if quick else 0.01
     scene = load_scene("floating_box", {"spacing": spacing, "coupling": coupling, **(overrides or {})})
+    spacing = scene.config.spacing  # an override's spacing: the surface is found on its lattice
     world = World(scene.finalize(device))
     spec = scene.bodies[0]
     w_box, _, h_box = spec.size

@@ -1,0 +1,488 @@
+"""Run time against error: a resolution ladder and one-factor-at-a-time sweeps per validation case.
+
+``hetfluid-bench pareto`` runs each case (dam_break, hydrostatic, impact_pressure, floating_box,
+restitution) through its public validation function with solver overrides, so the cases' own
+figures flow in. The design, said in the output: a ladder of at least four resolutions
+(two with ``--quick``), and at one rung of it (the centre) every other factor changed alone:
+CFL number, EOS (Tait/Müller), integrator, viscosity, pressure solver, coupling (boundary/dem,
+where there are bodies) and density diffusion (where the solver has it). The full product is
+not run: on the 2-core CPU it would take hours.
+
+Each run records the case's figures, its error figure, the simulated seconds and substeps of every
+World it stepped, and wall and process-CPU seconds per simulated second on the device used
+(kernels compiled beforehand, not timed). The Pareto front is the set of runs that no cheaper run
+beats on error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..sim.world import World
+from .report import write_result
+
+G = 9.81
+SIZES = ("quick", "default", "fine")
+
+
+@dataclass
+class Sweep:
+    """One case's sweep: ladder levels per size (label, overrides), the rung where factors vary,
+    and the run function ``run(device, overrides, size) -> figures``."""
+
+    name: str
+    run: object
+    error: str  # the figure on the y axis
+    error_label: str  # its axis title, with the reference it is measured against
+    levels: dict  # size -> [(label, overrides)]
+    centre: dict  # size -> index of the rung where the factors vary
+    factors: list = field(default_factory=list)  # [(factor, label, overrides)]
+    quick_factors: int = 1  # --quick keeps only the first n factors (at the coarse rung)
+    note: str = ""
+
+
+# -- the cases, through their public functions ----------------------------------------------------
+def _accepted(func, **kwargs) -> dict:
+    params = inspect.signature(func).parameters
+    return {k: v for k, v in kwargs.items() if k in params}
+
+
+def run_dam_break(device: str, overrides: dict, size: str) -> dict:
+    from .validate import case_dam_break
+
+    return case_dam_break(device, quick=True, progress=False, overrides=overrides)
+
+
+def run_hydrostatic(device: str, overrides: dict, size: str) -> dict:
+    from .validate import hydrostatic_figures, run_column
+
+    overrides = dict(overrides)
+    eos = overrides.pop("eos", "tait")  # run_column picks the Müller stiffness for the column
+    world, tank = run_column(device, True, eos, progress=False, overrides=overrides)
+    figures = hydrostatic_figures(world, tank)
+    figures.update(layer_pressure_error(world))
+    return figures
+
+
+def layer_pressure_error(world: World) -> dict:
+    """Layer-mean pressure of the column's deep half against the exact hydrostatic pressure of its
+    EOS (Tait: rho0 g d; Müller, whose density rises as rho0 exp(g d / k): k rho0 (exp(g d / k) - 1)),
+    so one error figure compares both EOS. Layers one spacing thick, particles a kernel radius away
+    from walls, floor and surface (the rule of ``validate.hydrostatic_figures``)."""
+    m = world.model
+    world.refresh_fields()
+    x, p = world.positions().astype(np.float64), world.pressures().astype(np.float64)
+    dx, h, rho0 = m.config.spacing, m.h, m.rest_density
+    surface = x[:, 2].max() + 0.5 * dx
+    depth = surface - x[:, 2]
+    lo, hi = x.min(axis=0), x.max(axis=0)  # the column fills its tank's footprint
+    inner = np.all((x[:, :2] - lo[:2] > h) & (hi[:2] - x[:, :2] > h), axis=1)
+    deep = inner & (depth > 0.5 * (surface - lo[2])) & (x[:, 2] - lo[2] > h)
+    layer = np.floor(depth[deep] / dx).astype(int)
+    keys = np.unique(layer)
+    if not len(keys):
+        return {"pressure_error_exact_mean": float("nan"), "pressure_error_exact_max": float("nan")}
+    d = np.array([depth[deep][layer == k].mean() for k in keys])
+    pm = np.array([p[deep][layer == k].mean() for k in keys])
+    if m.config.eos == "mueller":
+        k_eos = m.config.mueller_stiffness
+        expected = k_eos * rho0 * np.expm1(G * d / k_eos)
+    else:
+        expected = rho0 * G * d
+    err = np.abs(pm - expected) / expected
+    return {"pressure_error_exact_mean": float(err.mean()), "pressure_error_exact_max": float(err.max())}
+
+
+def run_floating_box(device: str, overrides: dict, size: str) -> dict:
+    from .validate_rigid import floating_draft
+
+    overrides = dict(overrides)
+    coupling = overrides.pop("coupling", "boundary")
+    duration = 1.0 if size == "quick" else 2.0
+    return floating_draft(device, True, coupling, duration=duration, overrides=overrides)
+
+
+def run_restitution(device: str, overrides: dict, size: str) -> dict:
+    from .validate_rigid import bounce_once
+
+    r = bounce_once(device, overrides.get("impact_speed", 1.0), overrides["steps_per_contact"])
+    r["restitution_error"] = abs(r["e"] - r["e_target"]) / r["e_target"]
+    r["contact_time_error"] = abs(r["t_c"] - r["t_c_target"]) / r["t_c_target"]
+    return r
+
+
+IMPACT_ERRORS = ("peak_pressure_error", "first_peak_error", "peak_error", "impact_peak_error")
+
+
+def run_impact_pressure(device: str, overrides: dict, size: str) -> dict:
+    from .validate import CASES
+
+    case = CASES["impact_pressure"]
+    figures = case(**_accepted(case, device=device, quick=True, progress=False, overrides=overrides))
+    key = next((k for k in IMPACT_ERRORS if k in figures), None) or next(
+        k for k, v in sorted(figures.items()) if "error" in k and isinstance(v, (int, float)))
+    figures["pareto_error"] = float(figures[key])
+    figures["pareto_error_figure"] = key
+    return figures
+
+
+# -- factors ----------------------------------------------------------------------------------------
+def density_diffusion_factors() -> list:
+    """Density diffusion on/off, if the solver has it (a field named density_diffusion*)."""
+    from ..sim.config import SolverConfig
+
+    out = []
+    for f in dataclasses.fields(SolverConfig):
+        if not f.name.startswith("density_diffusion"):
+            continue
+        default, choices = f.default, f.metadata.get("choices")
+        if choices:
+            out += [(f.name, f"{f.name}={c}", {f.name: c}) for c in choices if c != default]
+        elif isinstance(default, bool):
+            out.append((f.name, f"{f.name}={not default}", {f.name: not default}))
+        elif isinstance(default, (int, float)):
+            value = 0.1 if default == 0 else 0.0  # delta-SPH's usual 0.1, or off
+            out.append((f.name, f"{f.name}={value:g}", {f.name: value}))
+        break  # one switch: the first field (its companions, e.g. a coefficient, keep their defaults)
+    return out
+
+
+def fluid_factors(viscosity: float, fluid_height: float | None) -> list:
+    """CFL, EOS, integrator, viscosity, pressure solver and density diffusion, each changed alone.
+    The Müller stiffness gives the sound speed of the Tait rule, k = (10 sqrt(g H))^2."""
+    mueller = {"eos": "mueller"}
+    if fluid_height is not None:
+        mueller["mueller_stiffness"] = round(100.0 * G * fluid_height, 1)
+    return ([("cfl", "cfl=0.8", {"cfl": 0.8}), ("cfl", "cfl=0.2", {"cfl": 0.2}), ("cfl", "cfl=0.6", {"cfl": 0.6}),
+             ("eos", "eos=mueller", mueller),
+             ("integrator", "integrator=explicit_euler", {"integrator": "explicit_euler"}),
+             ("viscosity", f"viscosity={0.2 * viscosity:g}", {"viscosity": round(0.2 * viscosity, 6)}),
+             ("viscosity", f"viscosity={2 * viscosity:g}", {"viscosity": 2 * viscosity}),
+             ("pressure_solver", "pressure_solver=dfsph", {"pressure_solver": "dfsph"})]
+            + density_diffusion_factors())
+
+
+def _scene_spacing(name: str) -> float | None:
+    from ..sim.scenes import SceneError, load_scene
+
+    try:
+        return float(load_scene(name).config.spacing)
+    except (SceneError, OSError, ValueError):
+        return None
+
+
+def sweeps() -> dict:
+    a = 0.146  # Koshizuka & Oka column width: spacings a/n with n a multiple of 3 fill the slab exactly
+    dam = {"quick": [9, 12], "default": [9, 12, 15, 18], "fine": [12, 18, 24, 36]}
+    hyd = {"quick": [5, 6], "default": [5, 6, 8, 10], "fine": [6, 10, 15, 20]}  # 0.1 m column: dx = 0.1/n
+    flo = {"quick": [0.04, 0.03], "default": [0.04, 0.03, 0.024, 0.02], "fine": [0.03, 0.02, 0.015, 0.01]}
+    rst = {"quick": [28, 112], "default": [28, 56, 112, 224], "fine": [28, 56, 112, 224]}
+    out = {
+        "dam_break": Sweep(
+            "dam_break", run_dam_break, "front_rms_error_ko96", "surge-front RMS error vs Koshizuka & Oka 1996 [-]",
+            {s: [(f"dx=a/{n}", {"spacing": round(a / n, 7)}) for n in v] for s, v in dam.items()},
+            {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, 2 * a)),
+        "hydrostatic": Sweep(
+            "hydrostatic", run_hydrostatic, "pressure_error_exact_mean",
+            "layer pressure error vs exact hydrostatics, deep half [-]",
+            {s: [(f"dx={0.1 / n:.4g} m", {"spacing": round(0.1 / n, 7)}) for n in v] for s, v in hyd.items()},
+            {"quick": 0, "default": 1, "fine": 1}, fluid_factors(1.0, None),
+            note="eos=mueller uses the column's k = 100 m^2/s^2"),
+        "floating_box": Sweep(
+            "floating_box", run_floating_box, "draft_error", "draft error vs Archimedes s*H [-]",
+            {s: [(f"dx={d:g} m", {"spacing": d}) for d in v] for s, v in flo.items()},
+            {"quick": 0, "default": 1, "fine": 1},
+            [("coupling", "coupling=dem", {"coupling": "dem"})] + fluid_factors(1.0, 0.12)),
+        "restitution": Sweep(
+            "restitution", run_restitution, "restitution_error",
+            "restitution error vs e = 0.5 (sphere on floor, 1 m/s) [-]",
+            {s: [(f"dt=t_c/{n}", {"steps_per_contact": n}) for n in v] for s, v in rst.items()},
+            {"quick": 0, "default": 0, "fine": 0}, [],
+            note="no fluid: CFL, EOS, integrator, viscosity, coupling and density diffusion do not apply"),
+    }
+    base = _scene_spacing("impact_pressure")
+    if base is not None:
+        scale = {"quick": [2.0, 1.5], "default": [2.0, 1.5, 1.25, 1.0], "fine": [1.5, 1.0, 0.75, 0.5]}
+        out["impact_pressure"] = Sweep(
+            "impact_pressure", run_impact_pressure, "pareto_error", "first impact-peak error vs Lobovsky 2014 [-]",
+            {s: [(f"dx={base * f:.4g} m", {"spacing": round(base * f, 7)}) for f in v] for s, v in scale.items()},
+            {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, None))
+    return out
+
+
+CASE_ORDER = ("dam_break", "hydrostatic", "impact_pressure", "floating_box", "restitution")
+
+
+def missing_reason(name: str) -> str | None:
+    """Why a known case cannot run yet (None if it can)."""
+    if name == "impact_pressure" and "impact_pressure" not in sweeps():
+        return ("skipped: no impact_pressure validation case and scene yet (issue 8, the Lobovsky 2014 tank); "
+                "it joins the sweep as soon as they exist")
+    return None
+
+
+# -- measuring ---------------------------------------------------------------------------------------
+class SimClock:
+    """Simulated seconds, substeps and fluid particles of every World stepped inside the block
+    (World.step_frame is wrapped for the block's duration only)."""
+
+    def __enter__(self):
+        self.worlds = {}
+        self._original = original = World.step_frame
+        worlds = self.worlds
+
+        def step_frame(world, *args, **kwargs):
+            stats = original(world, *args, **kwargs)
+            worlds[id(world)] = (world, world.time, world.substeps_total)
+            return stats
+
+        World.step_frame = step_frame
+        return self
+
+    def __exit__(self, *exc):
+        World.step_frame = self._original
+
+    @property
+    def sim_time(self) -> float:
+        return float(sum(t for _, t, _ in self.worlds.values()))
+
+    @property
+    def substeps(self) -> int:
+        return int(sum(n for _, _, n in self.worlds.values()))
+
+    @property
+    def particles(self) -> int:
+        return max((w.model.fluid_count for w, _, _ in self.worlds.values()), default=0)
+
+
+def measure(sweep: Sweep, device: str, overrides: dict, size: str) -> dict:
+    with SimClock() as clock:
+        c0, w0 = time.process_time(), time.perf_counter()
+        figures = sweep.run(device, dict(overrides), size)
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    scalars = {k: v for k, v in figures.items() if isinstance(v, (int, float, str, bool)) or v is None}
+    sim = clock.sim_time
+    return {"figures": scalars, "error": float(figures[sweep.error]), "sim_s": sim, "wall_s": wall, "cpu_s": cpu,
+            "wall_s_per_sim_s": wall / sim if sim else float("nan"),
+            "cpu_s_per_sim_s": cpu / sim if sim else float("nan"),
+            "substeps": clock.substeps, "particles": clock.particles}
+
+
+def plan(sweep: Sweep, size: str) -> list[dict]:
+    """The runs of one case: the ladder, then each factor at the centre rung."""
+    levels = sweep.levels[size]
+    centre_label, centre = levels[sweep.centre[size]]
+    runs = [{"factor": "resolution", "label": label, "level": label, "overrides": dict(o)} for label, o in levels]
+    factors = sweep.factors[:sweep.quick_factors] if size == "quick" else sweep.factors
+    runs += [{"factor": factor, "label": label, "level": centre_label, "overrides": {**centre, **o}}
+             for factor, label, o in factors]
+    return runs
+
+
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the (cost, error) points that no other point beats on both: sorted by cost,
+    each one more accurate than every cheaper one (non-finite points never count)."""
+    order = sorted((i for i, (c, e) in enumerate(points) if math.isfinite(c) and math.isfinite(e)),
+                   key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], math.inf
+    for i in order:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def describe_machine(device: str) -> dict:
+    import warp as wp
+
+    d = wp.get_device(device)
+    cpu_model = platform.processor() or platform.machine()
+    try:
+        cpu_model = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                         if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"device": device, "device_name": d.name, "host_cpu": cpu_model, "host_cores": os.cpu_count(),
+            "kind": "cpu" if d.is_cpu else "gpu",
+            "load_average_at_start": [round(x, 2) for x in os.getloadavg()]}
+
+
+def compile_kernels(device: str) -> float:
+    """Load every Warp module the cases use before timing anything; returns the seconds it took."""
+    import warp as wp
+
+    from .. import sim
+
+    t0 = time.perf_counter()
+    wp.load_module(sim, device=device, recursive=True)
+    return time.perf_counter() - t0
+
+
+def run(names, device: str, size: str = "default", max_wall: float | None = None, echo=None,
+        after_run=None, precompile: bool = True) -> dict:
+    """Sweep the named cases; ``after_run(result)`` sees the result after every run. ``precompile``
+    loads every kernel before the clock starts (off only where no timing is read, as in the tests)."""
+    echo = echo or (lambda text: print(text, file=sys.stderr, flush=True))
+    table = sweeps()
+    result = {"suite": "pareto", "size": size, "machine": describe_machine(device),
+              "design": ("one factor at a time around the centre rung of a resolution ladder "
+                         f"({'2' if size == 'quick' else 'at least 4'} levels); not the full product"),
+              "cost": "wall (and process CPU) seconds per simulated second, kernels compiled beforehand",
+              "compile_s": compile_kernels(device) if precompile else None, "cases": {}, "not_run": []}
+    todo = []
+    for name in names:
+        reason = missing_reason(name)
+        if reason:
+            result["cases"][name] = {"skipped": reason}
+            echo(f"{name}: {reason}")
+            continue
+        sweep = table[name]
+        result["cases"][name] = {"error_figure": sweep.error, "error_label": sweep.error_label,
+                                 "centre": sweep.levels[size][sweep.centre[size]][0], "note": sweep.note, "runs": []}
+        todo += [(name, r) for r in plan(sweep, size)]
+    t0 = time.perf_counter()
+    for k, (name, spec) in enumerate(todo, 1):
+        elapsed = time.perf_counter() - t0
+        if max_wall is not None and elapsed > max_wall:
+            result["not_run"] += [f"{n}: {s['label']}" for n, s in todo[k - 1:]]
+            echo(f"stopping: {elapsed:.0f} s past --max-wall {max_wall:g}; {len(todo) - k + 1} runs not run")
+            break
+        echo(f"[{k}/{len(todo)} {elapsed:6.0f} s] {name} {spec['label']} ({spec['level']}) ...")
+        try:
+            row = {**spec, **measure(table[name], device, spec["overrides"], size)}
+        except Exception as exc:  # a setting that diverges or is refused is a result too
+            row = {**spec, "failed": f"{type(exc).__name__}: {exc}".splitlines()[0][:300]}
+            echo(f"    failed: {row['failed']}")
+        else:
+            echo(f"    error {row['error']:.4g}, {row['wall_s_per_sim_s']:.3g} wall-s/sim-s "
+                 f"({row['cpu_s_per_sim_s']:.3g} CPU-s/sim-s), {row['particles']} particles, {row['wall_s']:.1f} s")
+        runs = result["cases"][name]["runs"]
+        runs.append(row)
+        mark_front(runs)
+        if after_run is not None:
+            after_run(result)
+    result["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+    return result
+
+
+def mark_front(runs: list[dict]) -> None:
+    pts = [(r.get("wall_s_per_sim_s", math.nan), r.get("error", math.nan)) for r in runs]
+    front = set(pareto_front(pts))
+    for i, r in enumerate(runs):
+        r["pareto"] = i in front
+
+
+# -- figures and tables ---------------------------------------------------------------------------------
+MARKERS = {"cfl": "s", "eos": "D", "integrator": "v", "viscosity": "^", "pressure_solver": "P", "coupling": "X"}
+
+
+def figure(name: str, case: dict, machine: dict, size: str):
+    from .figures import Figure
+
+    runs = [r for r in case["runs"] if "error" in r]
+    ladder = [r for r in runs if r["factor"] == "resolution"]
+    where = f"{machine['device']} ({machine['device_name']})" if machine["kind"] == "gpu" else \
+        f"CPU ({machine['host_cores']} cores, shared)"
+    levels = f"{ladder[0]['level']} .. {ladder[-1]['level']}" if ladder else ""
+    fig = Figure(f"{name}: error against cost, resolution {levels}, factors at {case['centre']}\n"
+                 f"device {where}, sweep size '{size}'",
+                 "cost: wall seconds per simulated second [s/s]", case["error_label"], log=True,
+                 note="one factor at a time around the centre rung; circled: Pareto front "
+                      "(no cheaper run is more accurate). Source: hetfluid-bench pareto")
+    if ladder:
+        fig.line([r["wall_s_per_sim_s"] for r in ladder], [r["error"] for r in ladder],
+                 "simulation, resolution ladder (defaults)", color="tab:blue",
+                 annotations=[r["level"] for r in ladder])
+    for factor in dict.fromkeys(r["factor"] for r in runs if r["factor"] != "resolution"):
+        group = [r for r in runs if r["factor"] == factor]
+        for r in group:
+            fig.markers([r["wall_s_per_sim_s"]], [r["error"]], f"simulation, {r['label']} at {r['level']}",
+                        marker=MARKERS.get(factor, "*"))
+    front = [r for r in runs if r.get("pareto")]
+    front.sort(key=lambda r: r["wall_s_per_sim_s"])
+    if front:
+        fig.front([r["wall_s_per_sim_s"] for r in front], [r["error"] for r in front],
+                  "Pareto front (no cheaper run is more accurate)")
+    return fig
+
+
+def write_figures(result: dict, folder) -> list[str]:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tag = "cpu" if result["machine"]["kind"] == "cpu" else "gpu"
+    written = []
+    for name, case in result["cases"].items():
+        if not any("error" in r for r in case.get("runs", [])):
+            continue
+        path = folder / f"pareto_{name}_{tag}.png"
+        figure(name, case, result["machine"], result["size"]).save(path)
+        written.append(str(path))
+    return written
+
+
+def cheapest_within(case: dict, budget: float) -> dict | None:
+    ok = [r for r in case.get("runs", []) if "error" in r and r["error"] <= budget]
+    return min(ok, key=lambda r: r["wall_s_per_sim_s"]) if ok else None
+
+
+def budget_table(cpu: dict, gpu: dict | None, budgets: dict) -> str:
+    """Markdown: for each case and error budget, the cheapest measured setting and its cost."""
+    lines = ["| case | error budget | settings (cheapest run within it) | error | wall-s per sim-s, CPU | GPU |",
+             "|---|---|---|---|---|---|"]
+    for name, values in budgets.items():
+        case = cpu["cases"].get(name, {})
+        for budget in values:
+            best = cheapest_within(case, budget)
+            if best is None:
+                lines.append(f"| {name} | {budget:g} | no run within it | | | |")
+                continue
+            settings = ", ".join(f"{k}={v}" for k, v in best["overrides"].items())
+            gpu_cost = ""
+            if gpu is not None:
+                twin = next((r for r in gpu["cases"].get(name, {}).get("runs", [])
+                             if r.get("overrides") == best["overrides"] and "error" in r), None)
+                gpu_cost = f"{twin['wall_s_per_sim_s']:.3g}" if twin else "not in the GPU sweep"
+            lines.append(f"| {name} | {budget:g} | {settings} | {best['error']:.3g} | "
+                         f"{best['wall_s_per_sim_s']:.3g} | {gpu_cost} |")
+    return "\n".join(lines)
+
+
+def main_args(args, device: str) -> int:
+    """``hetfluid-bench pareto`` (called by bench/cli.py)."""
+    names = args.case or list(CASE_ORDER)
+    unknown = [n for n in names if n not in CASE_ORDER]
+    if unknown:
+        print(f"hetfluid-bench: error: unknown case {unknown[0]!r} (known: {', '.join(CASE_ORDER)})", file=sys.stderr)
+        return 2
+    size = "quick" if args.quick else args.size
+    json_path = args.json or (str(Path(args.out) / f"pareto_{'cpu' if device == 'cpu' else 'gpu'}.json")
+                              if args.out else None)
+    result = run(names, device, size, args.max_wall, after_run=lambda r: write_result(r, json_path, echo=False))
+    write_result(result, json_path, echo=False)
+    print(result["design"])
+    for name, case in result["cases"].items():
+        if "skipped" in case:
+            print(f"{name}: {case['skipped']}")
+            continue
+        for r in case["runs"]:
+            if "error" in r:
+                print(f"{name:14s} {r['label']:30s} error {r['error']:.4g}  {r['wall_s_per_sim_s']:9.3g} wall-s/sim-s"
+                      f"{'  front' if r['pareto'] else ''}")
+            else:
+                print(f"{name:14s} {r['label']:30s} {r.get('failed', '')}")
+    if args.out:
+        for path in write_figures(result, args.out):
+            print(f"figure: {path}")
+    if json_path:
+        print(f"json: {json_path}")
+    return 0
