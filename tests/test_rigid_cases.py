@@ -15,6 +15,16 @@ def test_restitution_and_contact_time():
     r = vr.case_restitution("cpu", quick=True)
     assert r["restitution_error"] < 0.03
     assert r["contact_time_error"] < 0.10
+    # bodies of 125 and 368 spheres, flat, edge, corner, teapot: the body's e, not the sphere pair's
+    assert set(r["body_restitution"]) == {f"{n}_{v:g}" for n, v in vr.QUICK_LANDINGS}
+    assert r["body_restitution_max_error"] < 0.05
+    assert r["body_spin_after"] < 0.1  # straight-down hits: no spin, so e is the COM's
+
+
+def test_body_restitution_follows_the_requested_e():
+    # negative control: the same measurement at e = 0.8 must read 0.8, not the 0.5 of the case
+    b = vr.body_bounce("cpu", "box_flat", 5.0, e=0.8)
+    assert b["separated"] and b["e"] == pytest.approx(0.8, rel=0.05)
 
 
 @pytest.mark.parametrize("coupling", ["boundary", "dem"])

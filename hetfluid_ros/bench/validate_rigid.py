@@ -156,14 +156,88 @@ def bounce_once(device: str, v0: float, steps_per_contact: float | None) -> dict
             "substeps_per_contact": t_c / world.last_frame_info()["dt"]}
 
 
+BODY_SIZE = 0.1  # [m] box edge and teapot scale of the body restitution cases (sphere r = 1 cm: 125 / 368 spheres)
+_EDGE_DOWN = (math.sin(math.pi / 8), 0.0, 0.0, math.cos(math.pi / 8))  # 45 deg about x: an edge under the COM
+_TILT = math.atan(math.sqrt(2.0))  # about (1, -1, 0)/sqrt(2): the body diagonal (-1,-1,-1) turns to -z
+_CORNER_DOWN = (math.sin(_TILT / 2) / math.sqrt(2), -math.sin(_TILT / 2) / math.sqrt(2), 0.0, math.cos(_TILT / 2))
+_TEAPOT_UPRIGHT = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))  # the file's +y up turned to +z
+BODY_LANDINGS = {"box_flat": ("box", (0.0, 0.0, 0.0, 1.0)), "box_edge": ("box", _EDGE_DOWN),
+                 "box_corner": ("box", _CORNER_DOWN), "teapot": ("mesh", _TEAPOT_UPRIGHT)}
+BODY_SPEEDS = (1.0, 5.0, 10.0)
+QUICK_LANDINGS = (("box_flat", 10.0), ("box_edge", 5.0), ("box_corner", 1.0), ("teapot", 10.0))
+
+
+def _landing_spec(landing: str, v0: float, e: float, position=(0.0, 0.0, 0.0)):
+    from importlib import resources
+
+    from ..sim.rigid.spec import BodySpec
+
+    shape, q = BODY_LANDINGS[landing]
+    mesh = str(resources.files("hetfluid_ros.sim.scenes").joinpath("meshes", "teapot.obj")) if shape == "mesh" else None
+    return BodySpec("body", shape, (BODY_SIZE,) * 3, position=position, orientation=q, mesh_path=mesh,
+                    linear_velocity=(0.0, 0.0, -v0), density=500.0, restitution=e, friction=0.0)
+
+
+def body_bounce(device: str, landing: str, v0: float, e: float = 0.5) -> dict:
+    """A body of many spheres (``landing`` in BODY_LANDINGS) hits the floor (plane lattice, r = dx/2)
+    at v0 [m/s], no gravity, no friction; the body's e = v_n after / v_n before of its contact
+    point, taken when the last sphere leaves the floor. Every landing has its contact straight under
+    the COM (no spin from the hit), so e is also v_com after / v0 and the kinetic energy falls by e^2."""
+    from ..sim.config import SolverConfig
+    from ..sim.contact import static_overlap_depth
+    from ..sim.model import ModelBuilder
+
+    import warp as wp
+
+    cfg = SolverConfig.from_mapping({"spacing": 0.02, "sleep_time": 0.0, "gravity": [0.0, 0.0, 0.0]})
+    builder = ModelBuilder(cfg)
+    builder.add_plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0], name="floor")
+    world = World(builder.finalize(device))
+    world.add_body(_landing_spec(landing, v0, e))
+    r = float(world.rigid.pack().radius[0])
+    lowest = float(world.rigid_sphere_positions()[:, 2].min())
+    world.add_body(_landing_spec(landing, v0, e, (0.0, 0.0, r + 0.0005 - lowest)))  # 0.5 mm above the sample tops
+    rigid = world.rigid
+    depth = wp.zeros(int(rigid.pack().sphere_count[0]), dtype=float, device=device)
+
+    def touching() -> bool:
+        x = wp.array(world.rigid_sphere_positions(), dtype=wp.vec3, device=device)
+        wp.launch(static_overlap_depth, len(x), [rigid.static_hash.id, rigid.static_x, rigid.static_r,
+                                                 rigid.static_reach, x, r, depth], device=device)
+        return bool((depth.numpy() > 0.0).any())
+
+    frame_dt, touched, contact_time = 1e-3 / v0, False, 0.0
+    for _ in range(int(0.05 / frame_dt)):
+        world.step_frame(frame_dt)
+        if touching():
+            touched, contact_time = True, contact_time + frame_dt
+        elif touched:
+            break
+    v = world.body_velocities()
+    e_body = float(v[0][0, 2]) / v0
+    return {"e": e_body, "spin_after": float(np.linalg.norm(v[1][0])), "contact_time": contact_time,
+            "spheres": int(rigid.arrays.sphere_count[0]), "separated": touched and not touching()}
+
+
 def case_restitution(device: str, quick: bool) -> dict:
-    """One-sphere ball hits the static floor at 1 m/s without gravity: e and t_c vs the linear
-    spring-dashpot (bounds 3 % and 10 %), at t_c/100 (quick) or t_c/200 substeps, and also at the
-    solver's default contact step (t_c/28)."""
+    """Restitution e = 0.5, two parts:
+
+    - one-sphere ball onto a static floor of spheres at 1 m/s, no gravity: e and t_c vs the
+      linear spring-dashpot (bounds 3 % and 10 %), at t_c/100 (quick) or t_c/200 substeps, and
+      at the solver's default contact step;
+    - bodies of many spheres (:func:`body_bounce`: a 0.1 m box flat, on an edge, on a corner,
+      and a teapot upright) onto the floor lattice at 1, 5 and 10 m/s, the solver's own substeps:
+      every e within 5 % (quick: one speed per body, :data:`QUICK_LANDINGS`).
+    """
     fine = bounce_once(device, 1.0, 100 if quick else 200)
     default = bounce_once(device, 1.0, None)
     e_err = abs(fine["e"] - fine["e_target"]) / fine["e_target"]
     tc_err = abs(fine["t_c"] - fine["t_c_target"]) / fine["t_c_target"]
+    runs = QUICK_LANDINGS if quick else [(name, v) for name in BODY_LANDINGS for v in BODY_SPEEDS]
+    bodies = {f"{name}_{v:g}": body_bounce(device, name, v, fine["e_target"]) for name, v in runs}
+    body_e = {key: b["e"] for key, b in bodies.items()}
+    body_err = max(abs(x - fine["e_target"]) / fine["e_target"] for x in body_e.values())
+    separated = all(b["separated"] for b in bodies.values())
     return {"restitution_measured": fine["e"], "restitution_target": fine["e_target"], "restitution_error": e_err,
             "contact_time": fine["t_c"], "contact_time_target": fine["t_c_target"], "contact_time_error": tc_err,
             "substeps_per_contact": fine["substeps_per_contact"],
@@ -171,8 +245,10 @@ def case_restitution(device: str, quick: bool) -> dict:
             "restitution_error_at_default_dt": abs(default["e"] - default["e_target"]) / default["e_target"],
             "contact_time_error_at_default_dt": abs(default["t_c"] - default["t_c_target"]) / default["t_c_target"],
             "substeps_per_contact_default": default["substeps_per_contact"],
-            "bound_restitution_error": 0.03, "bound_contact_time_error": 0.10,
-            "passed": e_err < 0.03 and tc_err < 0.10}
+            "body_restitution": body_e, "body_restitution_max_error": body_err,
+            "body_spin_after": max(b["spin_after"] for b in bodies.values()),
+            "bound_restitution_error": 0.03, "bound_contact_time_error": 0.10, "bound_body_restitution_error": 0.05,
+            "passed": e_err < 0.03 and tc_err < 0.10 and body_err < 0.05 and separated}
 
 
 # -- momentum ----------------------------------------------------------------------------------------

@@ -83,16 +83,25 @@ def dem_pair_force(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, w
     ``cap_mass (max_sep - v_n) inv_dt`` (module docstring); 0 leaves it uncapped. Returns vec3
     zero when the spheres do not overlap.
     """
-    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, k, e, mu, cap_mass, max_sep, inv_dt,
-                                  wp.vec3(0.0), 0)
+    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, m_eff, k, e, mu, cap_mass, max_sep,
+                                  inv_dt, wp.vec3(0.0), 0, 0)
     return f
 
 
 @wp.func
 def dem_pair_force_sticky(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3,
-                          vj: wp.vec3, wj: wp.vec3, m_eff: float, k: float, e: float, mu: float,
-                          cap_mass: float, max_sep: float, inv_dt: float, xi_old: wp.vec3, sticky: int):
+                          vj: wp.vec3, wj: wp.vec3, m_eff: float, m_damp: float, k: float, e: float, mu: float,
+                          cap_mass: float, max_sep: float, inv_dt: float, xi_old: wp.vec3, sticky: int,
+                          trapezoid: int):
     """(force on sphere i [N], new tangential spring stretch [m]) of one pair (see dem_pair_force).
+
+    m_damp [kg]: the mass the normal dashpot is sized for, ``c = 2 zeta sqrt(k m_damp)`` (the
+    share of the bodies' effective mass this contact carries, :func:`damping_mass`); m_eff
+    [kg]: the sphere pair's reduced mass, for the tangential viscous term. trapezoid = 1: the
+    normal force is divided by ``1 + zeta omega dt`` (omega = sqrt(k / m_damp)), which turns the
+    explicit dashpot of the symplectic Euler step into a trapezoidal one: e and t_c then hold to
+    0.2 % at 12 substeps per contact (explicit: e 5.6 % low), as a face impact of a stiffened
+    contact may get.
 
     sticky = 1: friction is a tangential spring (k_t = TANGENT_STIFFNESS k, stretch xi_old of the
     last substep turned into the contact plane, plus v_t dt) with the viscous term, limited to
@@ -106,8 +115,11 @@ def dem_pair_force_sticky(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.
     v_rel = contact_velocity(n, delta, ri, rj, vi, wi, vj, wj)
     vn = wp.dot(v_rel, n)
     root = wp.sqrt(k * m_eff)
-    c = 2.0 * restitution_zeta(e) * root
+    zeta = restitution_zeta(e)
+    c = 2.0 * zeta * wp.sqrt(k * m_damp)
     fn = k * delta - c * vn
+    if trapezoid != 0:
+        fn = fn / (1.0 + zeta * wp.sqrt(k / m_damp) / inv_dt)
     if cap_mass > 0.0:
         fn = wp.clamp(fn, 0.0, wp.max(cap_mass * (max_sep - vn) * inv_dt, 0.0))
     f = fn * n
@@ -149,43 +161,138 @@ def find_slot(keys: wp.array(dtype=int), stamps: wp.array(dtype=int), base: int,
 
 
 @wp.func
+def pair_stiffness(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3, vj: wp.vec3,
+                   wj: wp.vec3, k: float, body_mass: float, impact_overlap: float, keys: wp.array(dtype=int),
+                   stamps: wp.array(dtype=int), touch_k: wp.array(dtype=float), base: int, key: int, step: int):
+    """(spring k of the pair [N/m], its history slot among sphere i's or -1, 1 if that slot held
+    it in the previous substep) -- read only, so the damping pre-pass and the force kernel agree.
+
+    A contact keeps the k it began with for its whole life (a k that changed while the springs
+    are compressed would add or remove 1/2 dk delta^2 of energy: a corner hit, whose body spins
+    up and so gets a stiffer k mid-contact, rebounded with more energy than it came in with).
+    At first touch it takes ``body_mass (v_approach / (impact_overlap r))^2`` (one sphere
+    stopping the whole body, or the pair's reduced body mass: an edge or corner hit) between k
+    (the bodies' own, sized for a face hit) and ``PAIR_STIFFNESS_LIMIT`` k (at most 4x the
+    contact frequency the substep was chosen for). Without a free slot: k."""
+    found, free = find_slot(keys, stamps, base, key, step)
+    if found >= 0:
+        return touch_k[found], found, 1
+    if free < 0:
+        return k, -1, 0
+    n = d / dist
+    approach = wp.max(-wp.dot(contact_velocity(n, (ri + rj) - dist, ri, rj, vi, wi, vj, wj), n), 0.0)
+    stop = approach / (impact_overlap * wp.min(ri, rj))
+    return wp.max(k, wp.min(body_mass * stop * stop, PAIR_STIFFNESS_LIMIT * k)), free, 0
+
+
+@wp.func
+def body_response(n: wp.vec3, lever: wp.vec3d, acc: wp.vec3d, alpha: wp.vec3d):
+    """n . (acc + alpha x lever) [1/s^2]: how fast a body's springs together close one of its
+    contacts per unit overlap, at the sphere of ``lever`` (from the COM [m]); n points into the
+    body. (acc, alpha): the body's response to all its springs, :func:`..rigid.bodies.contact_modes`."""
+    l = wp.vec3(wp.float32(lever[0]), wp.float32(lever[1]), wp.float32(lever[2]))
+    a = wp.vec3(wp.float32(acc[0]), wp.float32(acc[1]), wp.float32(acc[2]))
+    al = wp.vec3(wp.float32(alpha[0]), wp.float32(alpha[1]), wp.float32(alpha[2]))
+    return wp.dot(n, a + wp.cross(al, l))
+
+
+@wp.func
+def damping_mass(k: float, mode: float, inv_mass: float):
+    """Mass [kg] a contact's dashpot is sized for, so that the BODY rebounds with the pair's e.
+
+    Springs acting on a body together make one mode: the body's response to all of them, seen
+    at this contact, ``mode = n . (a + alpha x l)`` with (a, alpha) = M^-1 sum_j k_j (n_j, l_j x
+    n_j) (both bodies summed, :func:`body_response`). A dashpot ``c = 2 zeta k / sqrt(mode)``
+    gives that mode the damping ratio zeta of e: a flat face of N contacts on a body of mass M
+    gets c = 2 zeta sqrt(k M / N), a corner hitting off the centre of mass c = 2 zeta sqrt(k
+    m_point) (m_point = 1 / (1/M + (l x n) I^-1 (l x n))). The sphere-pair mass (M / sphere
+    count) under-damped every body of many spheres (a 125-sphere box rebounded at e = 0.65 for
+    0.5, on a corner 0.92). ``inv_mass`` (1/M of both bodies) bounds the mode from below: springs
+    that push against each other (a body squeezed) make no mode, and a dashpot never acts on
+    more than the bodies' mass."""
+    w2 = wp.max(mode, k * inv_mass)
+    return k / wp.max(w2, 1e-30)
+
+
+@wp.func
 def sticky_pair(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: wp.vec3, vj: wp.vec3,
                 wj: wp.vec3, m_eff: float, k: float, e: float, mu: float, max_sep: float, inv_dt: float,
-                body_mass: float, impact_overlap: float, keys: wp.array(dtype=int), stamps: wp.array(dtype=int),
-                stretch: wp.array(dtype=wp.vec3), touch_k: wp.array(dtype=float), base: int, key: int, step: int):
+                body_mass: float, impact_overlap: float, mode: float, inv_mass: float,
+                keys: wp.array(dtype=int), stamps: wp.array(dtype=int), stretch: wp.array(dtype=wp.vec3),
+                touch_k: wp.array(dtype=float), base: int, key: int, step: int):
     """Uncapped pair force [N] on sphere i with its contact history kept in sphere i's slots
-    (``key`` names the partner): the tangential spring, and the stiffness this contact asked for
-    when it began, ``body_mass (v_approach / (impact_overlap r))^2`` [N/m] (one sphere stopping
-    the whole body, or the pair's reduced body mass: an edge or corner hit). The pair uses that
-    stiffness between k (the bodies' own, sized for a face hit) and ``PAIR_STIFFNESS_LIMIT`` k
-    (at most 4x the contact frequency the substep was chosen for). Without a free slot the
-    friction is viscous and k is used."""
-    found, free = find_slot(keys, stamps, base, key, step)
-    slot = found
-    if slot < 0:
-        slot = free
+    (``key`` names the partner): the tangential spring, and the contact's own k
+    (:func:`pair_stiffness`); mode [1/s^2] and inv_mass [1/kg] of both bodies together
+    size its dashpot (:func:`damping_mass`). Without a free slot the friction is viscous."""
+    k_pair, slot, held = pair_stiffness(d, dist, ri, rj, vi, wi, vj, wj, k, body_mass, impact_overlap, keys, stamps,
+                                        touch_k, base, key, step)
     xi_old = wp.vec3(0.0)
-    wanted = float(0.0)
-    if found >= 0:
-        xi_old = stretch[found]
-        wanted = touch_k[found]
-    elif slot >= 0:  # the contact begins: the stiffness that stops it in time
-        n = d / dist
-        approach = wp.max(-wp.dot(contact_velocity(n, (ri + rj) - dist, ri, rj, vi, wi, vj, wj), n), 0.0)
-        stop = approach / (impact_overlap * wp.min(ri, rj))
-        wanted = body_mass * stop * stop
-    k_pair = wp.max(k, wp.min(wanted, PAIR_STIFFNESS_LIMIT * k))
+    if held != 0:
+        xi_old = stretch[slot]
     sticky = int(0)
     if slot >= 0:
         sticky = 1
-    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, k_pair, e, mu, 0.0, max_sep, inv_dt,
-                                  xi_old, sticky)
+    m_damp = damping_mass(k_pair, mode, inv_mass)
+    f, xi = dem_pair_force_sticky(d, dist, ri, rj, vi, wi, vj, wj, m_eff, m_damp, k_pair, e, mu, 0.0, max_sep,
+                                  inv_dt, xi_old, sticky, 1)
     if slot >= 0:
         keys[slot] = key
         stamps[slot] = step
         stretch[slot] = xi
-        touch_k[slot] = wanted
+        touch_k[slot] = k_pair
     return f
+
+
+@wp.kernel
+def spring_normal_sums(
+        rigid_grid: wp.uint64, sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3),
+        sphere_body: wp.array(dtype=int), sphere_w: wp.array(dtype=wp.vec3), body_radius: wp.array(dtype=float),
+        body_stiffness: wp.array(dtype=float), body_mass: wp.array(dtype=float),
+        body_separating: wp.array(dtype=int), rigid_reach: float,
+        static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
+        has_static: int, static_reach: float, sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int),
+        slot_stamp: wp.array(dtype=int), slot_touch_k: wp.array(dtype=float), impact_overlap: float, step: int,
+        sum_out: wp.array(dtype=wp.vec3d)):
+    """Per active sphere: sum of k n [N/m] over the uncapped contacts :func:`compute_sphere_contacts`
+    is about to evaluate (same k, :func:`pair_stiffness`; n points into this sphere). Reduced
+    per body into the response that sizes the dashpots (:func:`damping_mass`)."""
+    s = wp.tid()
+    b = sphere_body[s]
+    xi = sx[s]
+    vi = sv[s]
+    wi = sphere_w[s]
+    ri = body_radius[b]
+    ki = body_stiffness[b]
+    base = sphere_global[s] * FRICTION_SLOTS
+    total = wp.vec3d(wp.float64(0.0))
+    zero = wp.vec3(0.0)
+    q = wp.hash_grid_query(rigid_grid, xi, ri + rigid_reach)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        bj = sphere_body[j]
+        if bj != b and body_separating[b] == 0 and body_separating[bj] == 0:
+            d = xi - sx[j]
+            dist = wp.length(d)
+            rj = body_radius[bj]
+            if dist < ri + rj and dist > 0.0:
+                big_i = body_mass[b]
+                big_j = body_mass[bj]
+                kp, slot, held = pair_stiffness(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j],
+                                                wp.max(ki, body_stiffness[bj]), big_i * big_j / (big_i + big_j),
+                                                impact_overlap, slot_key, slot_stamp, slot_touch_k, base,
+                                                sphere_global[j], step)
+                total += to_d((kp / dist) * d)
+    if has_static:
+        qs = wp.hash_grid_query(static_grid, xi, ri + static_reach)
+        while wp.hash_grid_query_next(qs, j):
+            d = xi - static_x[j]
+            dist = wp.length(d)
+            if dist < ri + static_r[j] and dist > 0.0:
+                kp, slot, held = pair_stiffness(d, dist, ri, static_r[j], vi, wi, zero, zero, ki, body_mass[b],
+                                                impact_overlap, slot_key, slot_stamp, slot_touch_k, base, -1 - j,
+                                                step)
+                total += to_d((kp / dist) * d)
+    sum_out[s] = total
 
 
 @wp.kernel
@@ -251,7 +358,10 @@ def compute_sphere_contacts(
         body_friction: wp.array(dtype=float), body_stiffness: wp.array(dtype=float),
         body_mass: wp.array(dtype=float), body_point_mass: wp.array(dtype=float),
         body_separating: wp.array(dtype=int),
-        body_overlap_pairs: wp.array(dtype=int), rigid_reach: float, max_sep: float, inv_dt: float,
+        body_overlap_pairs: wp.array(dtype=int), body_inv_mass: wp.array(dtype=wp.float64),
+        body_acc: wp.array(dtype=wp.vec3d), body_alpha: wp.array(dtype=wp.vec3d),
+        sphere_lever: wp.array(dtype=wp.vec3d),
+        rigid_reach: float, max_sep: float, inv_dt: float,
         static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
         has_static: int, static_reach: float,
         fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
@@ -265,6 +375,9 @@ def compute_sphere_contacts(
     body_stiffness: k per body [N/m]; body_mass, body_point_mass [kg] (module docstring);
     body_separating: 1 for a body spawned overlapping another (its body-body pairs get the
     separation cap); body_overlap_pairs: n per body (read only for capped pairs).
+    body_acc, body_alpha [1/s^2, 1/(m s^2)], body_inv_mass [1/kg], sphere_lever (sphere centre minus COM [m]): each body's response to its
+    springs (:func:`spring_normal_sums`, :func:`..rigid.bodies.contact_modes`), which sizes the
+    dashpots (:func:`damping_mass`).
     sphere_global: each sphere's index among all dynamic spheres, which keys its FRICTION_SLOTS
     contact history slots (slot_key: partner, global sphere index or -1 - static index;
     slot_stamp: substep ``step`` of the last write; slot_stretch: tangential spring [m];
@@ -283,6 +396,8 @@ def compute_sphere_contacts(
     mui = body_friction[b]
     ki = body_stiffness[b]
     base = sphere_global[s] * FRICTION_SLOTS
+    lever_i = sphere_lever[s]
+    inv_mi = wp.float32(body_inv_mass[b])
     f = wp.vec3d(wp.float64(0.0))
     t = wp.vec3d(wp.float64(0.0))
     zero = wp.vec3(0.0)
@@ -313,9 +428,13 @@ def compute_sphere_contacts(
                 else:
                     big_i = body_mass[b]
                     big_j = body_mass[bj]
+                    n = d / dist
+                    mode = body_response(n, lever_i, body_acc[b], body_alpha[b]) + body_response(
+                        -n, sphere_lever[j], body_acc[bj], body_alpha[bj])
                     fij = sticky_pair(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij, max_sep,
-                                      inv_dt, big_i * big_j / (big_i + big_j), impact_overlap, slot_key, slot_stamp,
-                                      slot_stretch, slot_touch_k, base, sphere_global[j], step)
+                                      inv_dt, big_i * big_j / (big_i + big_j), impact_overlap, mode,
+                                      inv_mi + wp.float32(body_inv_mass[bj]), slot_key, slot_stamp, slot_stretch, slot_touch_k, base,
+                                      sphere_global[j], step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_static:
@@ -325,9 +444,10 @@ def compute_sphere_contacts(
             dist = wp.length(d)
             rj = static_r[j]
             if dist < ri + rj and dist > 0.0:
+                mode = body_response(d / dist, lever_i, body_acc[b], body_alpha[b])
                 fij = sticky_pair(d, dist, ri, rj, vi, wi, zero, zero, mi, ki, ei, mui, max_sep, inv_dt,
-                                  body_mass[b], impact_overlap, slot_key, slot_stamp, slot_stretch, slot_touch_k,
-                                  base, -1 - j, step)
+                                  body_mass[b], impact_overlap, mode, inv_mi, slot_key, slot_stamp, slot_stretch,
+                                  slot_touch_k, base, -1 - j, step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_fluid:

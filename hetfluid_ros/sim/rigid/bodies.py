@@ -403,6 +403,29 @@ def reduce_wrench(sphere_start: wp.array(dtype=int), sphere_count: wp.array(dtyp
 
 
 @wp.kernel
+def contact_modes(sphere_start: wp.array(dtype=int), sphere_count: wp.array(dtype=int),
+                  spring_sum: wp.array(dtype=wp.vec3d), sphere_lever: wp.array(dtype=wp.vec3d),
+                  q: wp.array(dtype=wp.quatd), inv_mass: wp.array(dtype=wp.float64),
+                  inv_inertia: wp.array(dtype=wp.mat33d), acc_out: wp.array(dtype=wp.vec3d),
+                  alpha_out: wp.array(dtype=wp.vec3d)):
+    """Per body: its response to all its contact springs at unit overlap, a = sum(k n) / M
+    [1/s^2] and alpha = I_w^-1 sum(l x k n) [1/(m s^2)] (spring_sum: per sphere sum of k n,
+    :func:`..contact.spring_normal_sums`; l: sphere lever, the contact point's lever gives the same
+    l x n; I_w^-1 in the world frame). Segmented like :func:`reduce_wrench`."""
+    k = wp.tid()
+    f = wp.vec3d(wp.float64(0.0))
+    t = wp.vec3d(wp.float64(0.0))
+    s0 = sphere_start[k]
+    for s in range(s0, s0 + sphere_count[k]):
+        fs = spring_sum[s]
+        f = f + fs
+        t = t + cross_d(sphere_lever[s], fs)
+    iw_inv = sandwich_d(quat_matrix_d(q[k]), inv_inertia[k])
+    acc_out[k] = f * inv_mass[k]
+    alpha_out[k] = matvec_d(iw_inv, t)
+
+
+@wp.kernel
 def integrate_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v: wp.array(dtype=wp.vec3d),
                      w: wp.array(dtype=wp.vec3d), force: wp.array(dtype=wp.vec3d), torque: wp.array(dtype=wp.vec3d),
                      inv_mass: wp.array(dtype=wp.float64), inertia: wp.array(dtype=wp.mat33d),

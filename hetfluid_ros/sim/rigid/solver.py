@@ -49,11 +49,12 @@ import warp as wp
 
 from ..boundary import BoundarySet, wall_contact_gains
 from ..broadphase import FLAG_BODY, FLAG_STATIC, BroadPhase, FluidOccupancy, body_pairs
-from ..contact import FRICTION_SLOTS, compute_sphere_contacts, count_body_overlaps, reduce_body_overlaps
+from ..contact import (FRICTION_SLOTS, compute_sphere_contacts, count_body_overlaps, reduce_body_overlaps,
+                       spring_normal_sums)
 from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
 from ..hashing import SpatialHash
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
-                     initial_state, integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np,
+                     contact_modes, initial_state, integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np,
                      update_points)
 from .sleep import islands_to_sleep, wake_islands
 from .spawn import StaticClearance, overlapping_bodies
@@ -483,6 +484,8 @@ class RigidSolver:
         self.b_sample_start = buf.put("b_sample_start", (np.cumsum(b_count) - b_count).astype(i32), int)
         self.b_sample_count = buf.put("b_sample_count", b_count.astype(i32), int)
         self.b_force = buf.get("b_force", k, wp.vec3d)
+        self.b_acc = buf.get("b_acc", k, wp.vec3d)
+        self.b_alpha = buf.get("b_alpha", k, wp.vec3d)
         self.b_torque = buf.get("b_torque", k, wp.vec3d)
         S, B = self.sphere_total, self.sample_total
         self.s_body = buf.put("s_body", np.repeat(np.arange(k), s_count).astype(i32), int)
@@ -491,6 +494,7 @@ class RigidSolver:
         self.sx, self.sv, self.sw = (buf.get(n, S, wp.vec3) for n in ("sx", "sv", "sw"))
         self.s_lever = buf.get("s_lever", S, wp.vec3d)
         self.s_force = buf.get("s_force", S, wp.vec3d)
+        self.s_spring = buf.get("s_spring", S, wp.vec3d)
         self.s_torque = buf.get("s_torque", S, wp.vec3d)
         self.s_overlap_pairs = buf.get("s_overlap_pairs", S, int)
         self.s_overlap_depth = buf.get("s_overlap_depth", S, float)
@@ -555,11 +559,21 @@ class RigidSolver:
             has_static = 1 if self.static_x.shape[0] else 0
             if self.any_separating:
                 self._count_overlaps()
+            static_grid = self.static_hash.id if has_static else self.rigid_hash.id
+            wp.launch(spring_normal_sums, self.sphere_total,
+                      [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_stiffness,
+                       self.b_mass, self.b_separating, self.rigid_reach, static_grid, self.static_x, self.static_r,
+                       has_static, self.static_reach, self.s_global, self.slot_key, self.slot_stamp,
+                       self.slot_touch_k, IMPACT_OVERLAP, self.contact_step, self.s_spring], device=d)
+            wp.launch(contact_modes, self.body_count,
+                      [self.b_sphere_start, self.b_sphere_count, self.s_spring, self.s_lever, self.bq, self.b_inv_mass,
+                       self.b_inv_inertia, self.b_acc, self.b_alpha], device=d)
             wp.launch(compute_sphere_contacts, self.sphere_total,
                       [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_sphere_mass,
                        self.b_restitution, self.b_friction, self.b_stiffness, self.b_mass, self.b_point_mass,
-                       self.b_separating, self.b_overlap_pairs, self.rigid_reach, cfg.max_separation_speed, 1.0 / dt,
-                       self.static_hash.id if has_static else self.rigid_hash.id, self.static_x, self.static_r,
+                       self.b_separating, self.b_overlap_pairs, self.b_inv_mass, self.b_acc, self.b_alpha,
+                       self.s_lever, self.rigid_reach, cfg.max_separation_speed, 1.0 / dt,
+                       static_grid, self.static_x, self.static_r,
                        has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing, m.particle_mass,
                        self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp, self.slot_stretch,
                        self.slot_touch_k, IMPACT_OVERLAP, self.contact_step, self.s_force, self.s_torque], device=d)
