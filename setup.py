@@ -8,7 +8,8 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
-    package_data={PACKAGE: ["sim/scenes/*.yaml", "sim/scenes/meshes/*.obj", "bench/data/*.csv"]},
+    package_data={PACKAGE: ["sim/scenes/*.yaml", "sim/scenes/meshes/*.obj", "bench/data/*.csv",
+                            "io/interfaces/share/*/msg/*"]},  # tf2_msgs/TFMessage for recordings
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),

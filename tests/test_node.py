@@ -15,17 +15,20 @@ import time
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import PoseArray, WrenchStamped
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from hetfluid_ros.io import convert, mcap_read
+from hetfluid_ros.io import convert, mcap_read, tf_message
 from test_node_requests import TEAPOT, TINY_SCENE, marker
 
 START_TIMEOUT_S = 120.0  # includes Warp kernel compilation on a machine without a cache
@@ -44,11 +47,18 @@ class Client:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.clouds, self.poses, self.status, self.markers = [], [], [], []
+        self.odometry, self.wrenches, self.clock, self.tf, self.diagnostics = [], [], [], [], []
         n = self.node
         n.create_subscription(PointCloud2, "/hetfluid/fluid/points", self.clouds.append, qos_profile_sensor_data)
         n.create_subscription(PoseArray, "/hetfluid/bodies/poses", self.poses.append, 500)
         n.create_subscription(MarkerArray, "/hetfluid/bodies/markers", self.markers.append, 500)
         n.create_subscription(DiagnosticArray, "/hetfluid/status", self.status.append, QoSProfile(depth=500))
+        n.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, QoSProfile(depth=500))
+        n.create_subscription(Odometry, "/hetfluid/bodies/odometry", self.odometry.append, 1000)
+        n.create_subscription(WrenchStamped, "/hetfluid/bodies/wrenches", self.wrenches.append, 1000)
+        n.create_subscription(Clock, "/clock", self.clock.append, qos_profile_sensor_data)  # as use_sim_time does
+        if tf_message.HAVE_TF2_MSGS:
+            n.create_subscription(tf_message.TFMessage, "/tf", self.tf.append, 100)
         self.spawn = n.create_publisher(MarkerArray, "/hetfluid/spawn", QoSProfile(depth=100))
         self.fluid = n.create_publisher(Marker, "/hetfluid/fluid/add", QoSProfile(depth=100))
         self.reset = n.create_client(Trigger, "/hetfluid/reset")
@@ -201,6 +211,53 @@ def test_spawn_appears_in_poses_within_one_output_frame(setup):
                what="markers in body order")
 
 
+def test_body_frames_odometry_wrenches_and_clock_reach_another_process(setup):
+    c = setup["client"]
+    names = ["crate/1", "pot/1"]  # the bodies spawned above, in body order; root namespace: frame = name
+    poses = {convert.ns_from_time(p.header.stamp): p for p in c.poses}
+
+    def by_stamp(msgs):
+        out = {}
+        for m in msgs:
+            out.setdefault(convert.ns_from_time(m.header.stamp), []).append(m)
+        return out
+
+    def odometry_at():  # frames for which both bodies' odometry, wrenches and poses have arrived
+        odo, wr = by_stamp(c.odometry), by_stamp(c.wrenches)
+        return [(s, ms, wr[s]) for s, ms in sorted(odo.items()) if [m.child_frame_id for m in ms] == names
+                and s in poses and len(poses[s].poses) == 2 and len(wr.get(s, ())) == 2]
+
+    def settled():
+        poses.update({convert.ns_from_time(p.header.stamp): p for p in c.poses})
+        return len(odometry_at()) >= 3
+
+    c.wait_for(settled, what="odometry of both bodies")
+    for stamp, msgs, wrenches in odometry_at():
+        for m, p in zip(msgs, poses[stamp].poses):
+            assert m.header.frame_id == "world"
+            assert m.pose.pose == p  # the world's pose of that frame, bit for bit
+            tw = m.twist.twist
+            assert all(math.isfinite(v) for v in (tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z))
+        assert [w.header.frame_id for w in wrenches] == names  # in the body's own frame
+        assert all(math.isfinite(w.wrench.force.z) and math.isfinite(w.wrench.torque.x) for w in wrenches)
+    if tf_message.HAVE_TF2_MSGS:  # an apt-installed ROS: /tf is published too
+        c.wait_for(lambda: c.tf, what="/tf")
+        for msg in c.tf:
+            stamp = convert.ns_from_time(msg.transforms[0].header.stamp) if msg.transforms else None
+            if stamp in poses and len(msg.transforms) == len(poses[stamp].poses):
+                for t, p in zip(msg.transforms, poses[stamp].poses):
+                    assert t.header.frame_id == "world" and t.child_frame_id in names
+                    assert (t.transform.translation.x, t.transform.rotation.w) == (p.position.x, p.orientation.w)
+    # /clock (on by default): the timeline of every stamp, one tick per frame, never backwards
+    clocks = [convert.ns_from_time(m.clock) for m in c.clock]
+    assert len(clocks) > 10 and clocks == sorted(clocks)
+    assert all(t % _frame_dt_ns(c) == 0 for t in clocks)
+    assert max(poses) <= clocks[-1] + 10 * _frame_dt_ns(c)
+    # /diagnostics carries what ~/status does, for the aggregator and rqt_robot_monitor
+    c.wait_for(lambda: any(s.name == "hetfluid: simulation" for a in c.diagnostics for s in a.status),
+               what="/diagnostics")
+
+
 def _frame_dt_ns(c) -> int:
     return int(round(1e9 / 60.0))  # the tiny scene's frame_dt (default 1/60 s); stamps are frame * this
 
@@ -281,8 +338,24 @@ def test_sigint_finishes_the_recording_which_rosbags_decodes_and_resimulates(set
     assert proc.wait(timeout=WAIT_S) == 0, (setup["tmp"] / "node.log").read_text()
     topics = {t.topic: t.message_count for t in mcap_read.list_topics(mcap)}
     for name in ("/hetfluid/fluid/points", "/hetfluid/bodies/poses", "/hetfluid/status", "/hetfluid/spawn",
-                 "/hetfluid/fluid/add", "/hetfluid/reset"):
+                 "/hetfluid/fluid/add", "/hetfluid/reset", "/tf", "/hetfluid/bodies/odometry",
+                 "/hetfluid/bodies/wrenches", "/clock"):
         assert topics[name] > 0, name
+    # the rosbag2 record that rosbag2's MCAP storage writes, beside the project's own
+    meta = mcap_read.read_metadata(mcap)
+    assert "hetfluid" in meta
+    bag = yaml.safe_load(meta["rosbag2"]["serialized_metadata"])
+    assert bag["version"] == 9 and bag["ros_distro"] == "jazzy" and bag["storage_identifier"] == "mcap"
+    assert bag["message_count"] == sum(topics.values())
+    by_name = {t["topic_metadata"]["name"]: t for t in bag["topics_with_message_count"]}
+    assert {n: t["message_count"] for n, t in by_name.items()} == topics
+    tf_meta = by_name["/tf"]["topic_metadata"]
+    assert tf_meta["type"] == "tf2_msgs/msg/TFMessage" and tf_meta["type_description_hash"].startswith("RIHS01_")
+    assert by_name["/hetfluid/fluid/points"]["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
+    wet = [m.message.wrench.force for m in mcap_read.iter_messages(mcap, ["/hetfluid/bodies/wrenches"])]
+    assert any(f.z != 0.0 for f in wet)  # some body was in the water at some frame
+    tfs = [m.message for m in mcap_read.iter_messages(mcap, ["/tf"])]
+    assert {t.child_frame_id for m in tfs for t in m.transforms} >= {"crate/1", "pot/1", "ball/3"}
     decoded = 0
     with Reader(mcap) as reader:
         stores = {}
@@ -294,6 +367,8 @@ def test_sigint_finishes_the_recording_which_rosbags_decodes_and_resimulates(set
             msg = stores[conn.id].deserialize_cdr(raw, conn.msgtype)
             if conn.topic == "/hetfluid/bodies/poses":
                 assert all(math.isfinite(p.position.x) for p in msg.poses)
+            if conn.topic == "/tf":
+                assert all(t.header.frame_id == "world" for t in msg.transforms)
             decoded += 1
     assert decoded == sum(topics.values())
     out = tmp_path / "resim.mcap"

@@ -156,9 +156,11 @@ def test_fluid_add_and_reset_at_frame_boundaries(scene):
 def test_output_schedule_is_a_function_of_the_frame():
     s = OutputSettings(cloud_rate=30.0, poses_rate=60.0, publish_clock=True)
     assert period_frames(30.0, 1 / 60) == 2 and period_frames(0.0, 1 / 60) == 0 and period_frames(500, 1 / 60) == 1
-    assert due_outputs(s, 4, 1 / 60) == ["cloud", "poses", "markers", "clock"]
-    assert due_outputs(s, 5, 1 / 60) == ["poses", "markers", "clock"]
-    assert due_outputs(OutputSettings(cloud_rate=0, poses_rate=0), 4, 1 / 60) == []
+    bodies = ["poses", "markers", "tf", "odometry", "wrenches"]
+    assert due_outputs(s, 4, 1 / 60) == ["cloud", *bodies, "clock"]
+    assert due_outputs(s, 5, 1 / 60) == [*bodies, "clock"]
+    assert due_outputs(OutputSettings(cloud_rate=0, poses_rate=0, publish_clock=False), 4, 1 / 60) == []
+    assert OutputSettings().publish_clock  # /clock is on by default: every stamp is simulated time
 
 
 def test_outputs_skip_a_non_finite_frame(scene):

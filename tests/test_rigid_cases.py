@@ -46,6 +46,9 @@ def test_floating_box_draft_coarse():
     r = vr.floating_draft("cpu", quick=True, coupling="boundary", duration=1.2)
     assert r["draft_error"] < 0.05
     assert r["max_tilt_deg"] < 5.0
+    # at rest the fluid's force on the box (~/bodies/wrenches) is its weight; while it falls in, not
+    assert r["wrench_weight_error"] < 0.03, r
+    assert r["wrench_weight_error_first_0_1_s"] > 0.1, r
 
 
 def floor_world(**params):

@@ -80,10 +80,12 @@ def floating_draft(device: str, quick: bool, coupling: str, duration: float | No
     s = spec.density / scene.config.rest_density
     duration = duration or (2.0 if quick else 2.5)
     frames = max(1, round(duration / scene.config.frame_dt))
-    drafts, tilts, tops = [], [], []
+    drafts, tilts, tops, lift = [], [], [], []
     k_box = _body(world, "box")
+    weight = float(world.rigid.pack().mass[0]) * float(np.linalg.norm(scene.config.gravity))
     for f in range(frames):
         world.step_frame()
+        lift.append(world.body_hydro_wrenches()[0][k_box][2] / weight)  # fluid force up / the box's weight
         if f >= 0.6 * frames and (f - frames) % 3 == 0:
             names, pos, quat = world.body_poses()
             c = pos[k_box]
@@ -97,7 +99,12 @@ def floating_draft(device: str, quick: bool, coupling: str, duration: float | No
             tilts.append(math.degrees(math.acos(min(1.0, abs(r[2, 2])))))
     draft = float(np.mean(drafts))
     target = s * h_box
+    settled = lift[int(0.6 * frames):]
+    early = lift[:max(1, int(round(0.1 / scene.config.frame_dt)))]
     return {"draft": draft, "draft_target": target, "draft_error": abs(draft - target) / target,
+            # the reported wrench (~/bodies/wrenches) at rest carries the weight; while falling in, it does not
+            "wrench_weight_error": abs(float(np.mean(settled)) - 1.0),
+            "wrench_weight_error_first_0_1_s": abs(float(np.mean(early)) - 1.0),
             "draft_std": float(np.std(drafts)), "max_tilt_deg": float(max(tilts)), "spacing": spacing,
             "surface_minus_top_layer": float(np.mean(tops)),
             "fluid_particles": world.model.fluid_count}
@@ -108,9 +115,11 @@ def case_floating_box(device: str, quick: bool, overrides: dict | None = None) -
     b = floating_draft(device, quick, "boundary", overrides=overrides)
     d = floating_draft(device, quick, "dem", overrides=overrides)
     return {"draft_error": b["draft_error"], "draft_error_dem": d["draft_error"], "draft": b["draft"],
+            "wrench_weight_error": b["wrench_weight_error"], "wrench_weight_error_dem": d["wrench_weight_error"],
+            "bound_wrench_weight_error": 0.03,
             "draft_dem": d["draft"], "draft_target": b["draft_target"], "draft_std": b["draft_std"],
             "max_tilt_deg": b["max_tilt_deg"], "spacing": b["spacing"], "fluid_particles": b["fluid_particles"],
-            "bound_draft_error": 0.05, "passed": b["draft_error"] < 0.05}
+            "bound_draft_error": 0.05, "passed": b["draft_error"] < 0.05 and b["wrench_weight_error"] < 0.03}
 
 
 # -- DEM restitution --------------------------------------------------------------------------------

@@ -40,7 +40,7 @@ from rclpy.qos import (
 )
 from rclpy.serialization import serialize_message
 
-from hetfluid_ros.io import msg_defs
+from hetfluid_ros.io import bag_metadata, msg_defs, tf_message
 
 PROFILE = "ros2"
 MESSAGE_ENCODING = "cdr"
@@ -213,6 +213,7 @@ class McapRecorder:
         max_queue_bytes: int = 256 * 1024 * 1024,
         max_block_s: float = 0.5,
         flush_interval_s: float = 1.0,
+        bag_metadata: bool = False,
     ) -> None:
         """Create the file (refusing to overwrite one) and start the writer thread.
 
@@ -225,6 +226,9 @@ class McapRecorder:
             flush_interval_s: longest a written message waits in an open chunk before the chunk is
                 closed and flushed to the OS [s]; bounds what a killed process loses. Smaller values
                 cost compression (zstd works per chunk).
+            bag_metadata: at close, also write the ``rosbag2`` metadata record (``serialized_metadata``:
+                bag version 9, ros_distro, topics with QoS and message counts) that rosbag2's MCAP storage
+                writes, so ``ros2 bag info`` treats the file as its own (:mod:`.bag_metadata`).
         """
         if compression not in _COMPRESSIONS:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSIONS)}, got {compression!r}")
@@ -239,6 +243,10 @@ class McapRecorder:
         self._max_queue_bytes = int(max_queue_bytes)
         self._max_block_s = float(max_block_s)
         self._flush_interval_s = float(flush_interval_s)
+        self._bag_metadata = bool(bag_metadata)
+        # writer-thread state for the rosbag2 record: topic -> TopicRecord; first/last log time
+        self._bag_topics: dict[str, bag_metadata.TopicRecord] = {}
+        self._bag_times: list = [None, None]
 
         self._file = open(self.path, "xb")  # owned, and closed, by the writer thread
         self._writer = Writer(
@@ -338,7 +346,8 @@ class McapRecorder:
         if type(msg) is not entry[1]:
             got = f"{type(msg).__module__}.{type(msg).__name__}"
             raise TypeError(f"topic {topic!r} records {entry[0]}, got {got}")
-        self.write_serialized(topic, serialize_message(msg), log_time_ns, publish_time_ns)
+        data = tf_message.serialize(msg) if type(msg) is tf_message.TFMessageData else serialize_message(msg)
+        self.write_serialized(topic, data, log_time_ns, publish_time_ns)
 
     def write_serialized(
         self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
@@ -481,12 +490,20 @@ class McapRecorder:
                     except Exception as error:  # reported by the next write() and by close()
                         self._error = error
         try:
+            if self._error is None and self._bag_metadata:
+                self._write_bag_metadata()
             if self._error is None:
                 self._writer.finish()
         except Exception as error:  # reported by close()
             self._error = error
         finally:
             self._file.close()
+
+    def _write_bag_metadata(self) -> None:
+        first, last = self._bag_times
+        text = bag_metadata.serialized_metadata(self.path.name, list(self._bag_topics.values()), first, last,
+                                                self._written_messages)
+        self._writer.add_metadata(bag_metadata.METADATA_NAME, {bag_metadata.METADATA_KEY: text})
 
     def _handle(self, request: Any, schema_ids: dict[str, int], channel_ids: dict[str, int]) -> None:
         if isinstance(request, _MessageRequest):
@@ -495,6 +512,10 @@ class McapRecorder:
             )
             self._written_messages += 1
             self._written_bytes += len(request.data)
+            self._bag_topics[request.topic].message_count += 1
+            t = request.log_time_ns
+            first, last = self._bag_times
+            self._bag_times = [t if first is None else min(first, t), t if last is None else max(last, t)]
         elif isinstance(request, _ChannelRequest):
             if request.type_name not in schema_ids:
                 schema_ids[request.type_name] = self._writer.register_schema(
@@ -503,6 +524,9 @@ class McapRecorder:
             channel_ids[request.topic] = self._writer.register_channel(
                 request.topic, MESSAGE_ENCODING, schema_ids[request.type_name], request.metadata
             )
+            self._bag_topics[request.topic] = bag_metadata.TopicRecord(
+                request.topic, request.type_name, MESSAGE_ENCODING, request.metadata["offered_qos_profiles"],
+                request.metadata["topic_type_hash"])
         else:
             self._writer.add_metadata(request.name, request.data)
 

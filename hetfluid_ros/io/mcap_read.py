@@ -22,7 +22,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
-from hetfluid_ros.io import msg_defs
+from hetfluid_ros.io import msg_defs, tf_message
 from hetfluid_ros.io.mcap_log import MESSAGE_ENCODING, parse_offered_qos
 from hetfluid_ros.io.mcap_scan import McapScanner, RecordingError, ScanReport, read_trusted_summary
 
@@ -207,8 +207,11 @@ def _decode(path, schemas: dict[int, Schema], channels: dict[int, Channel], mess
     except (LookupError, ValueError) as error:
         raise RecordingError(f"{os.fspath(path)}: topic {channel.topic!r}: {error}") from error
     try:
-        decoded = deserialize_message(message.data, msg_class)
-    except RuntimeError as error:  # rclpy's RMWError: the bytes do not match the type
+        if msg_class is tf_message.TFMessageData:  # no tf2_msgs installed: parsed here
+            decoded = tf_message.deserialize(message.data)
+        else:
+            decoded = deserialize_message(message.data, msg_class)
+    except (RuntimeError, ValueError) as error:  # rclpy's RMWError: the bytes do not match the type
         raise RecordingError(f"{os.fspath(path)}: a {schema.name} message on {channel.topic!r} at log time "
                              f"{message.log_time} ns cannot be decoded") from error
     return RecordedMessage(channel.topic, schema.name, message.log_time, decoded)

@@ -13,6 +13,10 @@ text, then every type it depends on (recursively), each introduced by a line of 
 - each file's dependencies are visited in sorted order, depth first, and every type is written
   once, where it is first met;
 - a dependency section is ``"\\n" + "=" * 80 + "\\n" + "MSG: " + name + "\\n" + its text``.
+
+Types the PyPI ROS set lacks but recordings need (``tf2_msgs/msg/TFMessage``) have their .msg and
+type hash bundled under ``io/interfaces/share`` (searched after every installed prefix) and a
+Python stand-in class (:mod:`.tf_message`) when the generated one does not import.
 """
 
 import functools
@@ -22,6 +26,8 @@ import os
 import re
 import sys
 from pathlib import Path
+
+from hetfluid_ros.io import tf_message
 
 DEFINITION_SEPARATOR = "=" * 80
 
@@ -41,6 +47,9 @@ _MAX_RECURSION_DEPTH = 50
 
 _ROS_NAME = r"[a-zA-Z][a-zA-Z0-9_]*"
 _TYPE_NAME = re.compile(rf"^({_ROS_NAME})/(?:({_ROS_NAME})/)?({_ROS_NAME})$")
+
+BUNDLED_PREFIX = Path(__file__).resolve().parent / "interfaces"
+"""Install-prefix layout (``share/<pkg>/msg``) of the interface files this package carries itself."""
 
 
 def split_type_name(type_name: str) -> tuple[str, str, str]:
@@ -68,6 +77,8 @@ def type_name_of(msg_class: type) -> str:
 def message_class(type_name: str) -> type:
     """Import the generated Python class for ``'pkg/msg/Type'`` (rosidl_runtime_py is not needed)."""
     package, interface_folder, name = split_type_name(type_name)
+    if f"{package}/{interface_folder}/{name}" == tf_message.TYPE_NAME:
+        return tf_message.TFMessage  # the generated class, or the stand-in without tf2_msgs
     if interface_folder != "msg":  # names come from files: import only interface packages' msg modules
         raise LookupError(f"no Python message class for {type_name!r}: not a message type")
     try:
@@ -85,7 +96,8 @@ def _interface_prefixes(package: str) -> list[Path]:
 
     AMENT_PREFIX_PATH first (a sourced ROS install, as ament_index would search), then the prefix
     the package's Python module was installed under (``<prefix>/lib/pythonX.Y/site-packages``,
-    the layout of both /opt/ros and the PyPI wheels), then this interpreter's prefix.
+    the layout of both /opt/ros and the PyPI wheels), then this interpreter's prefix, then the files
+    bundled with this package (:data:`BUNDLED_PREFIX`).
     """
     prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     try:
@@ -96,6 +108,7 @@ def _interface_prefixes(package: str) -> list[Path]:
     if len(site_layout) > 4:
         prefixes.append(site_layout[4])
     prefixes.append(Path(sys.prefix))
+    prefixes.append(BUNDLED_PREFIX)
     return prefixes
 
 

@@ -31,25 +31,29 @@ from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import PoseArray, WrenchStamped
+from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Empty
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..io import convert
+from ..io import convert, tf_message
 from ..sim.device import resolve_device
 from ..sim.scenes import SceneError, load_scene
 from ..sim.world import SimulationDiverged
 from . import parameters as P
+from .frames import frame_prefix
 from .recording import OUTPUT_TOPICS, REQUEST_TOPICS, SessionRecorder, scene_yaml_text
-from .runner import FLUID_ADD, RESET, SPAWN, OutputSettings, RateMeter, SimRunner, build_outputs, build_world, \
-    due_outputs, sim_status
+from .runner import BODY_KEYS, FLUID_ADD, RESET, SPAWN, OutputSettings, RateMeter, SimRunner, build_outputs, \
+    build_world, due_outputs, sim_status
 
 SERVICE_TIMEOUT_S = 60.0
 _MSG_TYPES = {"cloud": PointCloud2, "rigid": PointCloud2, "poses": PoseArray, "markers": MarkerArray,
+              "tf": tf_message.TFMessage, "odometry": Odometry, "wrenches": WrenchStamped,
               "status": DiagnosticArray, "clock": Clock}
+DIAGNOSTICS_TOPIC = "/diagnostics"  # the aggregator's and rqt_robot_monitor's input: ~/status, again
 
 
 @dataclass
@@ -83,7 +87,7 @@ class HetfluidNode(Node):
         self.frame_id = values["frame_id"].lstrip("/")
         self.get_logger().info(f"building scene {self.scene.name!r} on {self.device} (first use compiles kernels)")
         world = build_world(self.scene, self.device, values["max_spheres_per_body"], budget)
-        self.runner = SimRunner(world, self.frame_id)
+        self.runner = SimRunner(world, self.frame_id, frame_prefix(self.get_namespace()))
         self.settings = self._output_settings(values)
         self.real_time_factor = float(values["real_time_factor"])
         self.status_period = 1.0 / float(values["publish.status_rate"])
@@ -93,11 +97,16 @@ class HetfluidNode(Node):
         self.topics = {}
         self._pubs = {}
         for key, (rel, _type, qos) in OUTPUT_TOPICS.items():
+            name = rel if rel.startswith("/") else "~/" + rel
+            if key == "tf" and not tf_message.HAVE_TF2_MSGS:  # no tf2_msgs here: /tf goes to the recording only
+                self.topics[key] = self.resolve_topic_name(name)
+                continue
             kwargs = {"qos_overriding_options": QoSOverridingOptions.with_default_policies()} \
                 if key in ("cloud", "rigid") else {}
-            pub = self.create_publisher(_MSG_TYPES[key], rel if rel.startswith("/") else "~/" + rel, qos, **kwargs)
+            pub = self.create_publisher(_MSG_TYPES[key], name, qos, **kwargs)
             self._pubs[key] = pub
             self.topics[key] = pub.topic_name
+        self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, OUTPUT_TOPICS["status"][2])
         sub_spawn = self.create_subscription(MarkerArray, "~/spawn", lambda m: self._enqueue(SPAWN, m),
                                              REQUEST_TOPICS[SPAWN][2])
         sub_fluid = self.create_subscription(Marker, "~/fluid/add", lambda m: self._enqueue(FLUID_ADD, m),
@@ -115,6 +124,7 @@ class HetfluidNode(Node):
             self.recorder = SessionRecorder(mcap_path, self.topics, {
                 "scene": scene_arg, "scene_source": self.scene.source, "scene_yaml": scene_yaml_text(scene_arg),
                 "device": str(self.device), "frame_id": self.frame_id, "frame_dt_ns": str(self.runner.frame_dt_ns),
+                "body_frame_prefix": self.runner.body_frame_prefix,
                 "parameters": {k: P.jsonable(v) for k, v in values.items()},
                 "solver_overrides": {k: P.jsonable(v) for k, v in overrides.items()},
                 "bodies_available": self.runner.bodies,
@@ -237,7 +247,7 @@ class HetfluidNode(Node):
         last_status = time.perf_counter()
         pace_wall, pace_sim = time.perf_counter(), runner.sim_time
         try:
-            self._publish_outputs(["poses", "markers", "cloud"] + (["clock"] if self.settings.publish_clock else []))
+            self._publish_outputs([*BODY_KEYS, "cloud"] + (["clock"] if self.settings.publish_clock else []))
             while not self._stop.is_set():
                 applied = self._apply_commands()
                 with self._lock:
@@ -245,7 +255,7 @@ class HetfluidNode(Node):
                     paused = self.paused
                 if paused and step_cmd is None:
                     if applied:  # show the change now; not recorded (a recording has one output set per frame)
-                        self._publish_outputs(["poses", "markers", "cloud"], record=False)
+                        self._publish_outputs([*BODY_KEYS, "cloud"], record=False)
                     if time.perf_counter() - last_status >= self.status_period:
                         self._publish_status(meter.take(), "paused")
                         last_status = time.perf_counter()
@@ -346,7 +356,7 @@ class HetfluidNode(Node):
         except convert.NonFiniteError as exc:
             self._publish_status({}, f"frame {self.runner.frame_index} not published: {exc}", level="error")
             return
-        for key in ("clock", "cloud", "rigid", "poses", "markers"):
+        for key in ("clock", "tf", "cloud", "rigid", "poses", "markers", "odometry", "wrenches"):
             if key in msgs:
                 self._emit(key, msgs[key], record)
 
@@ -364,7 +374,13 @@ class HetfluidNode(Node):
         self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, statuses))
 
     def _emit(self, key, msg, record: bool = True) -> None:
-        self._pubs[key].publish(msg)
+        """Publish (each of a list: odometry, wrenches) and record; /tf without tf2_msgs is recorded only."""
+        pub = self._pubs.get(key)
+        if pub is not None:
+            for m in msg if isinstance(msg, list) else (msg,):
+                pub.publish(m)
+        if key == "status":
+            self._diagnostics.publish(msg)
         if record and self.recorder is not None:
             self.recorder.output(key, msg, self.runner.stamp_ns)
 

@@ -54,7 +54,8 @@ NODE_PARAMS = (
              "Hz", 0.01, 100.0),
     ParamDef("publish.rigid_points", False, "also publish ~/rigid/points (rigid sphere centres) at the cloud rate"),
     ParamDef("publish.cloud_decimation", 1, "publish every N-th fluid particle", "", 1, 100000),
-    ParamDef("publish_clock", False, "publish /clock (simulated time) for nodes with use_sim_time"),
+    ParamDef("publish_clock", True, "publish /clock (simulated time, the time of every stamp) for nodes with "
+             "use_sim_time"),
     ParamDef("real_time_factor", 1.0, "pace simulated time to wall time x this factor (0 = as fast as possible)",
              "", 0.0, 1000.0),
     ParamDef("duration", 0.0, "stop after this much simulated time and exit (0 = run until shut down)",

@@ -6,7 +6,8 @@ Log time = timeline stamp (see :mod:`hetfluid_ros.ros.runner`): a request's fram
 ``log_time // frame_dt_ns``. Metadata record ``hetfluid``: scene (name or path, and the YAML text
 of a scene file), device, every node parameter (JSON), frame_dt_ns, topic names, written and flushed
 when the recording starts; record ``hetfluid.summary`` (written at close): frames, simulated time,
-requests applied. Chunks reach the OS at least every ``flush_interval_s``, so a killed node leaves a
+requests applied; record ``rosbag2`` (written at close, as rosbag2's MCAP storage does): the bag
+metadata ``ros2 bag info`` reads (:mod:`hetfluid_ros.io.bag_metadata`). Chunks reach the OS at least every ``flush_interval_s``, so a killed node leaves a
 file that ``hetfluid-replay --recover`` completes, short of at most that much.
 """
 
@@ -15,7 +16,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..io.mcap_log import McapRecorder
 
@@ -32,15 +33,24 @@ RELIABLE_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=
                          durability=DurabilityPolicy.VOLATILE)
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+CLOUD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)  # REP 2003: reliable, shallow; any subscriber matches
+TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)  # tf2_ros' DynamicBroadcasterQoS
+PER_BODY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)  # one message per body per frame
 REQUEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 
 # key: (relative name, message type, default QoS)
 OUTPUT_TOPICS = {
-    "cloud": ("fluid/points", "sensor_msgs/msg/PointCloud2", qos_profile_sensor_data),
-    "rigid": ("rigid/points", "sensor_msgs/msg/PointCloud2", qos_profile_sensor_data),
+    "cloud": ("fluid/points", "sensor_msgs/msg/PointCloud2", CLOUD_QOS),
+    "rigid": ("rigid/points", "sensor_msgs/msg/PointCloud2", CLOUD_QOS),
     "poses": ("bodies/poses", "geometry_msgs/msg/PoseArray", RELIABLE_10),
     "markers": ("bodies/markers", "visualization_msgs/msg/MarkerArray", RELIABLE_10),
+    "tf": ("/tf", "tf2_msgs/msg/TFMessage", TF_QOS),
+    "odometry": ("bodies/odometry", "nav_msgs/msg/Odometry", PER_BODY_QOS),
+    "wrenches": ("bodies/wrenches", "geometry_msgs/msg/WrenchStamped", PER_BODY_QOS),
     "status": ("status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS),
     "clock": ("/clock", "rosgraph_msgs/msg/Clock", RELIABLE_10),
 }
@@ -74,7 +84,7 @@ class SessionRecorder:
                  outputs=tuple(OUTPUT_TOPICS), requests=tuple(REQUEST_TOPICS),
                  flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S):
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self.recorder = McapRecorder(path, flush_interval_s=flush_interval_s)
+        self.recorder = McapRecorder(path, flush_interval_s=flush_interval_s, bag_metadata=True)
         self.path = path
         self.topics = dict(topics)
         self.requests_recorded = 0
@@ -90,8 +100,10 @@ class SessionRecorder:
         self._closed = False
 
     def output(self, key: str, msg, stamp_ns: int) -> None:
+        """Record one output message, or each of a list (odometry, wrenches: one per body)."""
         if key in self._keys:
-            self.recorder.write(self.topics[key], msg, stamp_ns)
+            for m in msg if isinstance(msg, list) else (msg,):
+                self.recorder.write(self.topics[key], m, stamp_ns)
 
     def request(self, kind: str, msg, stamp_ns: int) -> None:
         self.recorder.write(self.topics[kind], msg, stamp_ns)
@@ -134,8 +146,8 @@ class OfflineRecording:
             "parameters": {k: P.jsonable(v) for k, v in params.items()},
             "solver_overrides": {k: P.jsonable(v) for k, v in overrides.items()},
             "bodies_available": self.runner.bodies, "node": "hetfluid-sim"},
-            outputs=("cloud", "rigid", "poses", "markers", "status"), requests=())
-        self._record(["poses", "markers", "cloud"])
+            outputs=("cloud", "rigid", "poses", "markers", "tf", "odometry", "wrenches", "status"), requests=())
+        self._record(["poses", "markers", "tf", "odometry", "wrenches", "cloud"])
 
     def _record(self, keys) -> None:
         from .runner import build_outputs

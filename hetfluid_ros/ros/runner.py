@@ -22,10 +22,12 @@ import numpy as np
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..io import convert
+from ..io.tf_message import TFMessage
 from ..sim.budget import Budget
 from ..sim.scenes import Scene, containment
 from ..sim.world import FrameStats, World
 from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_fluid_marker, parse_spawn_marker
+from . import frames
 from .recording import FLUID_ADD, RESET, SPAWN
 
 COMMAND_KINDS = (SPAWN, FLUID_ADD, RESET)
@@ -80,9 +82,10 @@ def build_world(scene: Scene, device: str, max_spheres_per_body: int | None = No
 class SimRunner:
     """A World plus the request semantics of the node; everything here runs on one thread."""
 
-    def __init__(self, world: World, frame_id: str = "world"):
+    def __init__(self, world: World, frame_id: str = "world", body_frame_prefix: str = ""):
         self.world = world
         self.frame_id = frame_id
+        self.body_frame_prefix = body_frame_prefix  # see ros.frames: child frame = prefix + body name
         self.frame_dt = float(world.model.config.frame_dt)
         self.frame_dt_ns = int(round(self.frame_dt * convert.NS_PER_S))
         self.frame_index = 0
@@ -220,7 +223,10 @@ class SimRunner:
 
 
 # -- outputs ---------------------------------------------------------------------------------------
-OUTPUT_KEYS = ("cloud", "rigid", "poses", "markers", "clock")
+OUTPUT_KEYS = ("cloud", "rigid", "poses", "markers", "tf", "odometry", "wrenches", "clock")
+BODY_KEYS = ("poses", "markers", "tf", "odometry", "wrenches")
+"""Outputs published together at ``poses_rate``; ``tf``, ``odometry``, ``wrenches`` are per dynamic body
+(:mod:`.frames`); odometry and wrenches are lists of messages (one per body)."""
 
 
 @dataclass
@@ -229,7 +235,7 @@ class OutputSettings:
     poses_rate: float = 60.0
     rigid_points: bool = False
     cloud_decimation: int = 1
-    publish_clock: bool = False
+    publish_clock: bool = True
 
 
 def period_frames(rate_hz: float, frame_dt: float) -> int:
@@ -249,7 +255,7 @@ def due_outputs(settings: OutputSettings, frame_index: int, frame_dt: float) -> 
             due.append("rigid")
     k = period_frames(settings.poses_rate, frame_dt)
     if k and frame_index % k == 0:
-        due += ["poses", "markers"]
+        due += list(BODY_KEYS)
     if settings.publish_clock:
         due.append("clock")
     return due
@@ -258,7 +264,8 @@ def due_outputs(settings: OutputSettings, frame_index: int, frame_dt: float) -> 
 def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
     """The messages for ``keys`` from the runner's current state; NonFiniteError if any value is not finite.
 
-    Checks every array before building anything, so a bad frame publishes nothing.
+    Checks every array before building anything, so a bad frame publishes nothing. ``odometry`` and
+    ``wrenches`` are lists (one message per dynamic body, possibly empty).
     """
     w, stamp, fid = runner.world, runner.stamp_ns, runner.frame_id
     out = {}
@@ -269,6 +276,8 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
     if any(k in keys for k in ("poses", "markers", "rigid")) and runner.bodies:
         names, bpos, bquat = w.body_poses()
         convert.check_finite("body poses", bpos, bquat)
+    states = frames.body_states(w, runner.body_frame_prefix) \
+        if runner.bodies and any(k in keys for k in ("tf", "odometry", "wrenches")) else None
     if "cloud" in keys:
         out["cloud"] = convert.fluid_cloud(stamp, fid, pos, rho, vel, settings.cloud_decimation)
     if "rigid" in keys:
@@ -282,6 +291,12 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
         specs = w.body_specs() if runner.bodies else []
         out["markers"] = convert.body_markers(stamp, fid, specs, bpos if runner.bodies else np.zeros((0, 3)),
                                               bquat if runner.bodies else np.zeros((0, 4)))
+    if "tf" in keys:
+        out["tf"] = frames.tf_message(stamp, fid, states) if states is not None else TFMessage(transforms=[])
+    if "odometry" in keys:
+        out["odometry"] = frames.odometry(stamp, fid, states) if states is not None else []
+    if "wrenches" in keys:
+        out["wrenches"] = frames.wrenches(stamp, states) if states is not None else []
     if "clock" in keys:
         out["clock"] = convert.clock(stamp)
     return out

@@ -94,6 +94,7 @@ class World:
         self._energy_ref: float | None = None  # [J] after the last edit (explicit Euler guard)
         self._frame_info: dict = {}
         self.probes = ProbeSet(model, model.probes, model.gauges)
+        self._hydro: dict = {}  # body name -> (6,) mean fluid force and torque of the last frame
         for spec in getattr(model, "initial_bodies", ()):
             self.add_body(spec)
 
@@ -142,6 +143,7 @@ class World:
         while True:
             self._snapshot.copy_from(self.state)
             body_snapshot = rigid.snapshot()
+            rigid.hydro.begin_frame(rigid.arrays.n)
             self.solver.reset_monitors()
             substeps, dt, bad_bodies, info = self._advance(frame_dt, check=retries > 0)
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0
@@ -160,6 +162,7 @@ class World:
             self._last_accel = float(self.solver.max_accel.numpy()[0])
         if retries == 0:
             self.dt_scale = min(1.0, self.dt_scale * 2.0)  # undo one cut per good frame
+        self._hydro = dict(zip(rigid.arrays.names, rigid.hydro.mean()))
         self.time += frame_dt
         self.frame += 1
         self.substeps_total += substeps
@@ -326,6 +329,7 @@ class World:
         self.budget.check_memory(f"body {name!r}", SPHERE_BYTES * self.max_spheres_per_body, 0, self.model.device)
         local = self._to_local(spec)
         self.rigid.add(local)
+        self._hydro.pop(name, None)  # a replaced body starts over
         self._energy_ref = None
         self.expected_speed = max(self.expected_speed, self.model.expected_speed_of(
             np.array([local.position], float), np.array([spec.linear_velocity], float)))
@@ -378,6 +382,15 @@ class World:
         offsets = np.array([shape.com_in_source for _, shape in self.rigid.records.values()]).reshape(-1, 3)
         return pos + rotate_np(quat, offsets) if len(names) else np.zeros((0, 3))
 
+    def body_hydro_wrenches(self) -> tuple[np.ndarray, np.ndarray]:
+        """(force (n,3) [N], torque about the centre of mass (n,3) [N m]), float64, world axes, in
+        :meth:`body_names` order: what the fluid exerted on each body, averaged over the last frame
+        (the impulse over its substeps / frame time). Zero for static bodies, for bodies added since
+        that frame, and for bodies that touched no fluid (see :mod:`.rigid.hydro`)."""
+        names = self.body_names()
+        out = np.array([self._hydro.get(name, np.zeros(6)) for name in names], np.float64).reshape(-1, 6)
+        return out[:, :3].copy(), out[:, 3:].copy()
+
     def rigid_sphere_positions(self) -> np.ndarray:
         """World centres (m,3) float32 [m] of all body spheres, bodies in :meth:`body_names` order."""
         x = self.rigid.sphere_positions()
@@ -421,6 +434,7 @@ class World:
             self.rigid.add(self._to_local(spec))
         self._replace_state(self.model.initial_fluid_positions, self.model.initial_fluid_velocities)
         self.time, self.frame, self.substeps_total, self.dt_scale = 0.0, 0, 0, 1.0
+        self._hydro = {}
 
     def _replace_state(self, positions, velocities, refresh: bool = True) -> None:
         self._energy_ref = None

@@ -53,6 +53,7 @@ from ..contact import (FRICTION_SLOTS, compute_sphere_contacts, count_body_overl
                        spring_normal_sums)
 from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
 from ..hashing import SpatialHash
+from .hydro import HydroWrench
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
                      contact_modes, initial_state, integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np,
                      update_points)
@@ -115,6 +116,7 @@ class RigidSolver:
         self._static_dirty = True
         self.broad = BroadPhase()
         self.buffers = _Buffers(self.device)
+        self.hydro = HydroWrench(self.device)  # the fluid's wrench on each body (a measurement only)
         with wp.ScopedDevice(self.device):
             self.bad_count = wp.zeros(1, dtype=int)
             self.rigid_hash = SpatialHash(2.0 * self.default_radius, self.device)
@@ -505,6 +507,7 @@ class RigidSolver:
         self.p_force = buf.get("p_force", B, wp.vec3d)
         self.p_psi = buf.put("p_psi", (self.model.rest_density * a.sample_psi[b_idx]).astype(np.float32), float)
         self.rigid_reach = float(a.radius[active].max(initial=0.0))
+        self.hydro.begin_window(buf, k)
 
     # -- per substep (GPU) ----------------------------------------------------------------------
     def pre_fluid(self, dt: float) -> None:
@@ -578,12 +581,15 @@ class RigidSolver:
                        self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp, self.slot_stretch,
                        self.slot_touch_k, IMPACT_OVERLAP, self.contact_step, self.s_force, self.s_torque], device=d)
             self.contact_step += 1
+            if dem_fluid:
+                self.hydro.add_spheres(self, fluid, state, dt)
         if self.sample_total:
             if has_fluid:
                 wp.launch(compute_sample_forces, self.sample_total,
                           [fluid.fluid_hash.id, state.x, state.v, state.rho, state.p, self.px, self.pv, self.p_psi,
                            m.particle_mass, cfg.viscosity, m.h, m.gradient_correction, fluid.contact_range,
                            fluid.contact_k, fluid.contact_c, self.p_force], device=d)
+                self.hydro.add_samples(self, dt)
             else:
                 self.p_force.zero_()
         wp.launch(reduce_wrench, self.body_count,
@@ -640,6 +646,7 @@ class RigidSolver:
             a.q[ids] = self.bq.numpy()
             a.v[ids] = self.bv.numpy()
             a.w[ids] = self.bw.numpy()
+        self.hydro.end_window(self._active, frame_dt)
         if bad == 0:
             self._update_separating()
             self._update_sleep(frame_dt)

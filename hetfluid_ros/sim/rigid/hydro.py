@@ -1,0 +1,134 @@
+"""The hydrodynamic wrench on each body: the fluid's force and torque (about the centre of mass).
+
+A measurement, not part of the dynamics: the kernels here only read the coupling forces the step
+already computed (or recompute the same float32 pair forces), and sum them into separate
+accumulators, so no trajectory changes by a bit.
+
+- ``boundary`` coupling: the fluid force on each body sample (``compute_sample_forces``) with the
+  sample's lever arm from the body's COM.
+- ``dem`` coupling: the fluid part of each sphere's contact force, the same ``dem_pair_force``
+  terms as :func:`..contact.compute_sphere_contacts`, plus their contact torque.
+
+Per frame the World reports the mean over the frame: the impulse sum(F dt) over every substep
+divided by the frame time [N, N m], world axes. Bodies that touch no fluid (free, asleep, static)
+report zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..contact import contact_torque, dem_pair_force, to_d
+from .bodies import cross_d
+
+
+@wp.kernel
+def sphere_fluid_forces(sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3), sphere_body: wp.array(dtype=int),
+                        sphere_w: wp.array(dtype=wp.vec3), body_radius: wp.array(dtype=float),
+                        body_sphere_mass: wp.array(dtype=float), body_restitution: wp.array(dtype=float),
+                        fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
+                        fluid_radius: float, fluid_mass: float, fluid_omega2: float, max_sep: float, inv_dt: float,
+                        force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
+    """'dem' coupling: the fluid's force [N] and torque about the sphere centre [N m] on each sphere
+    (the fluid loop of compute_sphere_contacts, term for term)."""
+    s = wp.tid()
+    b = sphere_body[s]
+    xi = sx[s]
+    vi = sv[s]
+    wi = sphere_w[s]
+    ri = body_radius[b]
+    mi = body_sphere_mass[b]
+    ei = body_restitution[b]
+    zero = wp.vec3(0.0)
+    f = wp.vec3d(wp.float64(0.0))
+    t = wp.vec3d(wp.float64(0.0))
+    qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
+    j = int(0)
+    while wp.hash_grid_query_next(qf, j):
+        d = xi - fluid_x[j]
+        dist = wp.length(d)
+        if dist < ri + fluid_radius and dist > 0.0:
+            m_eff = mi * fluid_mass / (mi + fluid_mass)
+            fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
+                                 m_eff * fluid_omega2, ei, 0.0, m_eff, max_sep, inv_dt)
+            f += to_d(fij)
+            t += contact_torque(d, dist, ri, fluid_radius, fij)
+    force_out[s] = f
+    torque_out[s] = t
+
+
+@wp.kernel
+def accumulate_wrench(point_start: wp.array(dtype=int), point_count: wp.array(dtype=int),
+                      point_force: wp.array(dtype=wp.vec3d), point_torque: wp.array(dtype=wp.vec3d),
+                      has_torque: int, point_lever: wp.array(dtype=wp.vec3d), dt: wp.float64,
+                      impulse_f: wp.array(dtype=wp.vec3d), impulse_t: wp.array(dtype=wp.vec3d)):
+    """impulse += dt * (sum F, sum lever x F + T) over each body's points (one thread per body)."""
+    k = wp.tid()
+    f = wp.vec3d(wp.float64(0.0))
+    t = wp.vec3d(wp.float64(0.0))
+    p0 = point_start[k]
+    for p in range(p0, p0 + point_count[k]):
+        fp = point_force[p]
+        f = f + fp
+        t = t + cross_d(point_lever[p], fp)
+        if has_torque:
+            t = t + point_torque[p]
+    impulse_f[k] = impulse_f[k] + dt * f
+    impulse_t[k] = impulse_t[k] + dt * t
+
+
+class HydroWrench:
+    """Accumulates the fluid's impulse on the active bodies of each window into per-body totals."""
+
+    def __init__(self, device):
+        self.device = device
+        self._impulse = np.zeros((0, 6))  # per packed dynamic body: force, torque impulse [N s, N m s]
+        self._time = 0.0
+        self._dev_f = self._dev_t = None
+        self._scratch_f = self._scratch_t = None
+
+    def begin_frame(self, n_bodies: int) -> None:
+        """Start a frame (also a retried one) for ``n_bodies`` packed dynamic bodies."""
+        self._impulse = np.zeros((n_bodies, 6))
+        self._time = 0.0
+
+    def begin_window(self, buffers, k: int) -> None:
+        """Zeroed device accumulators for the window's ``k`` active bodies."""
+        self._dev_f = buffers.get("hydro_impulse_f", k, wp.vec3d)
+        self._dev_t = buffers.get("hydro_impulse_t", k, wp.vec3d)
+        if k:
+            self._dev_f.zero_()
+            self._dev_t.zero_()
+
+    def add_samples(self, rigid, dt: float) -> None:
+        """'boundary' coupling: the sample forces of this substep (already computed)."""
+        wp.launch(accumulate_wrench, rigid.body_count,
+                  [rigid.b_sample_start, rigid.b_sample_count, rigid.p_force, rigid.p_force, 0, rigid.p_lever,
+                   wp.float64(dt), self._dev_f, self._dev_t], device=self.device)
+
+    def add_spheres(self, rigid, fluid, state, dt: float) -> None:
+        """'dem' coupling: the fluid part of this substep's sphere forces."""
+        S = rigid.sphere_total
+        f = rigid.buffers.get("hydro_sphere_f", S, wp.vec3d)
+        t = rigid.buffers.get("hydro_sphere_t", S, wp.vec3d)
+        cfg = rigid.config
+        wp.launch(sphere_fluid_forces, S,
+                  [rigid.sx, rigid.sv, rigid.s_body, rigid.sw, rigid.b_radius, rigid.b_sphere_mass,
+                   rigid.b_restitution, fluid.fluid_hash.id, state.x, state.v, 0.5 * cfg.spacing,
+                   rigid.model.particle_mass, rigid.fluid_omega2, cfg.max_separation_speed, 1.0 / dt, f, t],
+                  device=self.device)
+        wp.launch(accumulate_wrench, rigid.body_count,
+                  [rigid.b_sphere_start, rigid.b_sphere_count, f, t, 1, rigid.s_lever, wp.float64(dt),
+                   self._dev_f, self._dev_t], device=self.device)
+
+    def end_window(self, active: np.ndarray, window_s: float) -> None:
+        """Add the window's device totals to the active bodies' frame totals."""
+        self._time += window_s
+        if len(active) and self._dev_f is not None and len(self._dev_f):
+            self._impulse[active, :3] += self._dev_f.numpy()
+            self._impulse[active, 3:] += self._dev_t.numpy()
+
+    def mean(self) -> np.ndarray:
+        """(n, 6) mean force [N] and torque about the COM [N m] over the frame, world axes."""
+        return self._impulse / self._time if self._time > 0 else np.zeros_like(self._impulse)
