@@ -157,11 +157,11 @@ def main(argv=None) -> int:
             figures = {k: v for k, v in result["cases"][name].items() if not isinstance(v, list)}
             print(f"{name}: {json.dumps(figures)}")
         if args.plot:
-            from .validate import PLOT_LEGEND, plot_cases
+            from .stress import describe_device
+            from .validation_figures import plot_cases
 
-            for path in plot_cases(result["cases"], args.plot):
+            for path in plot_cases(result["cases"], args.plot, describe_device(device)):
                 print(f"figure: {path}")
-            print(PLOT_LEGEND)
     else:
         from . import perf
 

@@ -17,6 +17,8 @@ GLYPHS = {
     "0": "111101101101111", "1": "010110010010111", "2": "111001111100111", "3": "111001111001111",
     "4": "101101111001001", "5": "111100111001111", "6": "111100111101111", "7": "111001001001001",
     "8": "111101111101111", "9": "111101111001111", ".": "000000000000010", "-": "000000111000000",
+    "t": "010111010010011", "s": "011100010001110", "m": "000101111101101", "/": "001001010100100",
+    "=": "000111000111000",
 }
 PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (120, 120, 120), (148, 103, 189)]
 
@@ -91,9 +93,18 @@ class LinePlot:
         self.img[iv[ok], iu[ok]] = color
 
     def _text(self, text, u, v, scale=2):
-        for k, ch in enumerate(text):
-            glyph = np.array([int(c) for c in GLYPHS.get(ch, "0" * 15)], bool).reshape(5, 3)
-            self._stamp(int(u) + k * 4 * scale, int(v), np.kron(glyph, np.ones((scale, scale), bool)), (40, 40, 40))
+        draw_text(self.img, text, u, v, scale)
+
+
+def draw_text(img: np.ndarray, text: str, u, v, scale: int = 2, color=(40, 40, 40)) -> None:
+    """Digits, '.', '-', 't', 's', 'm', '/' and '=' in the 3x5 font, top-left corner at pixel (u, v)."""
+    h, w = img.shape[:2]
+    for k, ch in enumerate(text):
+        glyph = np.array([int(c) for c in GLYPHS.get(ch, "0" * 15)], bool).reshape(5, 3)
+        ys, xs = np.nonzero(np.kron(glyph, np.ones((scale, scale), bool)))
+        iu, iv = xs + int(u) + k * 4 * scale, ys + int(v)
+        ok = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+        img[iv[ok], iu[ok]] = color
 
 
 def _label(value: float) -> str:

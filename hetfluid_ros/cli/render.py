@@ -5,7 +5,10 @@
 coloured by speed (dark blue = still, up to white at ``--vmax``), bodies are drawn from their
 recorded markers (box, sphere, cylinder, mesh) in their recorded poses, static scene geometry
 (from the scene in the recording's metadata) in grey. Orthographic views: ``xz`` (side, default),
-``xy`` (top), ``yz`` (end) or ``iso``. No plotting library: PNG via zlib, GIF with its own LZW.
+``xy`` (top), ``yz`` (end) or ``iso``. Every picture has a speed colour bar [m/s], the simulated
+time and a scale bar, axes in metres (side, top and end views) and, with ``--labels``, the body
+names; matplotlib (the ``plot`` extra) draws them, else a built-in overlay with a digit font.
+GIFs take one adaptive 256-colour palette for the animation (the speed shades keep their colours).
 
 An unfinished recording (a killed node) is drawn as far as it is readable, with a one-line warning
 on stderr. Errors (a missing, empty or non-MCAP input, a recording without clouds) end with one
@@ -17,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import struct
 import sys
 import tempfile
 from pathlib import Path
@@ -25,9 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from ..io import convert, mcap_read
+from ..io.gif import lzw_decode, lzw_encode, write_gif  # noqa: F401  (lzw_*: the tests' GIF checks)
 from ..io.png import write_png
+from .render_annotate import PAPER, Annotator
 
-BACKGROUND = np.array([250, 250, 247], np.uint8)
+BACKGROUND = np.array(PAPER, np.uint8)
 STATIC_RGB = np.array([200, 200, 206], float)
 BODY_RGB = np.array([230, 120, 30], float)
 
@@ -43,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=48, help="GIF: most frames (default 48)")
     p.add_argument("--fps", type=float, default=12.0, help="GIF: frames per second (default 12)")
     p.add_argument("--vmax", type=float, help="speed shown white [m/s] (default: 99th percentile)")
+    p.add_argument("--labels", action="store_true", help="write each body's name beside it")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out image")
     return p
 
@@ -81,7 +86,7 @@ def main(argv=None) -> int:
         if check.warning():
             print(f"hetfluid-render: warning: {check.warning()}", file=sys.stderr)
         n = render(args.input, out, view=args.view, width=args.width, at_time=args.time, max_frames=args.frames,
-                   fps=args.fps, vmax=args.vmax)
+                   fps=args.fps, vmax=args.vmax, labels=args.labels)
     except ValueError as exc:  # RecordingError (a damaged file), no clouds
         return _error(exc)
     except OSError as exc:  # the output folder cannot be created or written
@@ -273,7 +278,8 @@ def _shade(base, depth):
 
 
 # -- rendering -------------------------------------------------------------------------------------
-def render(path, out, view="xz", width=640, at_time=None, max_frames=48, fps=12.0, vmax=None) -> int:
+def render(path, out, view="xz", width=640, at_time=None, max_frames=48, fps=12.0, vmax=None,
+           labels=False) -> int:
     frames = read_frames(path)
     statics = static_points(path)
     out = Path(out)
@@ -295,13 +301,17 @@ def render(path, out, view="xz", width=640, at_time=None, max_frames=48, fps=12.
         suv, _ = project(statics, view)
         lo, hi = np.minimum(lo, suv.min(0)), np.maximum(hi, suv.max(0))
     margin = 0.05 * float(np.max(hi - lo))
-    canvas = Canvas(lo - margin, hi + margin, width)
     spacing = _spacing(path)
-    radius_px = max(1.0, 0.55 * spacing * canvas.scale)
     if vmax is None:
         speeds = np.concatenate([f[2] for f in chosen])
         vmax = float(np.percentile(speeds, 99)) if len(speeds) else 1.0
         vmax = max(vmax, 0.05)
+    annotator = Annotator(width, float(hi[0] - lo[0] + 2 * margin), view, vmax, speed_colors,
+                          _title(path, spacing, len(chosen[-1][1])))
+    canvas = Canvas(lo - margin, hi + margin, annotator.canvas_width)
+    annotator.attach(canvas.lo, canvas.scale)
+    radius_px = max(1.0, 0.55 * spacing * canvas.scale)
+    t_first = frames[0][0]
     s_uv, s_d = project(statics, view) if len(statics) else (np.zeros((0, 2)), np.zeros(0))
     s_col = _shade(STATIC_RGB, s_d)
     images = []
@@ -316,16 +326,35 @@ def render(path, out, view="xz", width=640, at_time=None, max_frames=48, fps=12.
         canvas.splat(s_uv, s_d, s_col, radius_px)
         canvas.splat(uv, d, speed_colors(speed, vmax), radius_px, depth_test=True)
         canvas.splat(buv, bd, _shade(BODY_RGB, bd), max(1.0, 0.5 * radius_px), depth_test=True)
-        if len(chosen) > 1:  # a progress bar instead of text
+        if len(chosen) > 1:  # a progress bar along the bottom edge
             bar = int(round((k + 1) / len(chosen) * (canvas.width - 1)))
             canvas.rgb[-3:, :bar] = (60, 60, 60)
-        images.append(canvas.rgb.copy())
+        names = body_labels(markers, view) if labels else []
+        images.append(annotator.frame(canvas.rgb.copy(), (stamp - t_first) / 1e9, names))
+    annotator.close()
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".png":
-        write_png(out, images[0])
+        key = {"Labels": annotator.label_legend(names)} if labels and annotator.backend == "builtin" else {}
+        write_png(out, images[0], {"Title": annotator.title, **key})
     else:
         write_gif(out, images, delay_cs=max(2, int(round(100.0 / fps))))
     return len(images)
+
+
+def body_labels(markers, view: str) -> list:
+    """[(u, v, name)]: each body's name at its projected centre (name = marker ns, '/id' when set)."""
+    out = []
+    for m in markers:
+        p = m.pose.position
+        uv, _ = project(np.array([[p.x, p.y, p.z]]), view)
+        out.append((float(uv[0, 0]), float(uv[0, 1]), f"{m.ns}/{m.id}" if m.id else m.ns))
+    return out
+
+
+def _title(path, spacing: float, particles: int) -> str:
+    meta = mcap_read.read_metadata(path).get("hetfluid", {})
+    scene = Path(str(meta.get("scene", "scene"))).stem
+    return f"{scene} ({Path(path).name}): dx = {spacing:g} m, {particles} fluid particles"
 
 
 def _spacing(path) -> float:
@@ -334,126 +363,6 @@ def _spacing(path) -> float:
         return float(json.loads(meta["parameters"])["solver.spacing"])
     except (KeyError, ValueError, TypeError):
         return 0.02
-
-
-# -- image files -----------------------------------------------------------------------------------
-def _palette_332() -> np.ndarray:
-    i = np.arange(256)
-    r, g, b = (i >> 5) & 7, (i >> 2) & 7, i & 3
-    return np.stack([r * 255 // 7, g * 255 // 7, b * 255 // 3], 1).astype(np.uint8)
-
-
-def quantize_332(rgb: np.ndarray) -> np.ndarray:
-    """RGB -> indices of the 3-3-2 palette (rounded to the nearest level)."""
-    rgb = rgb.astype(np.int32)
-    r = (rgb[..., 0] * 7 + 127) // 255
-    g = (rgb[..., 1] * 7 + 127) // 255
-    b = (rgb[..., 2] * 3 + 127) // 255
-    return ((r << 5) | (g << 2) | b).astype(np.uint8)
-
-
-def lzw_encode(indices: bytes, min_code_size: int = 8) -> bytes:
-    """GIF LZW (variable code width up to 12 bits, LSB-first packing)."""
-    clear, end = 1 << min_code_size, (1 << min_code_size) + 1
-    out = bytearray()
-    bits = nbits = 0
-    width = min_code_size + 1
-    table: dict = {}
-    next_code = end + 1
-
-    def emit(code):
-        nonlocal bits, nbits
-        bits |= code << nbits
-        nbits += width
-        while nbits >= 8:
-            out.append(bits & 0xFF)
-            bits >>= 8
-            nbits -= 8
-
-    emit(clear)
-    it = iter(indices)
-    try:
-        prefix = next(it)
-    except StopIteration:
-        emit(end)
-        return bytes(out + (bytes([bits]) if nbits else b""))
-    for px in it:
-        key = (prefix << 8) | px
-        code = table.get(key)
-        if code is not None:
-            prefix = code
-            continue
-        emit(prefix)
-        if next_code < 4096:
-            table[key] = next_code
-            next_code += 1
-            if next_code > (1 << width) and width < 12:
-                width += 1
-        else:
-            emit(clear)
-            table.clear()
-            next_code = end + 1
-            width = min_code_size + 1
-        prefix = px
-    emit(prefix)
-    emit(end)
-    if nbits:
-        out.append(bits & 0xFF)
-    return bytes(out)
-
-
-def write_gif(path, frames, delay_cs: int = 8) -> None:
-    """An animated, looping GIF89a with the 3-3-2 palette."""
-    h, w, _ = frames[0].shape
-    out = bytearray(b"GIF89a" + struct.pack("<HHBBB", w, h, 0xF7, 0, 0) + _palette_332().tobytes())
-    out += b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00"  # loop forever
-    for rgb in frames:
-        out += b"\x21\xf9\x04" + struct.pack("<BHBB", 0, delay_cs, 0, 0)
-        out += b"\x2c" + struct.pack("<HHHHB", 0, 0, w, h, 0)
-        data = lzw_encode(quantize_332(rgb).tobytes())
-        out += b"\x08"
-        for i in range(0, len(data), 255):
-            block = data[i:i + 255]
-            out += bytes([len(block)]) + block
-        out += b"\x00"
-    out += b"\x3b"
-    Path(path).write_bytes(bytes(out))
-
-
-def lzw_decode(data: bytes, min_code_size: int = 8) -> bytes:
-    """Inverse of :func:`lzw_encode` (used by the tests to check GIF frames)."""
-    clear, end = 1 << min_code_size, (1 << min_code_size) + 1
-    pos = bits = nbits = 0
-    width = min_code_size + 1
-    table = [bytes([i]) for i in range(clear)] + [b"", b""]
-    out = bytearray()
-    prev = None
-    while True:
-        while nbits < width:
-            bits |= data[pos] << nbits
-            pos += 1
-            nbits += 8
-        code = bits & ((1 << width) - 1)
-        bits >>= width
-        nbits -= width
-        if code == clear:
-            table = table[:end + 1]
-            width = min_code_size + 1
-            prev = None
-            continue
-        if code == end:
-            return bytes(out)
-        if code < len(table):
-            entry = table[code]
-            if prev is not None:
-                table.append(prev + entry[:1])
-        else:
-            entry = prev + prev[:1]
-            table.append(entry)
-        out += entry
-        prev = entry
-        if len(table) == (1 << width) and width < 12:
-            width += 1
 
 
 if __name__ == "__main__":
