@@ -29,11 +29,11 @@ def test_quick_sweep_shape_and_error_falls_with_resolution(quick_sweep):
             assert x["error"] == x["figures"][r["cases"][name]["error_figure"]]
         assert ladder[1]["error"] < ladder[0]["error"], name  # finer is more accurate
         assert ladder[1]["substeps"] > ladder[0]["substeps"], name  # ... and costs more steps
-        front = sorted((x for x in runs if x["pareto"]), key=lambda x: x["wall_s_per_sim_s"])
+        cost = pareto.cost_key(r["machine"])  # CPU seconds on the CPU device
+        front = sorted((x for x in runs if x["pareto"]), key=lambda x: x[cost])
         assert front and all(b["error"] < a["error"] for a, b in zip(front, front[1:]))  # dearer = better
         for x in runs:  # every run off the front is beaten by a cheaper, more accurate one
-            assert x["pareto"] or any(f["wall_s_per_sim_s"] <= x["wall_s_per_sim_s"] and f["error"] <= x["error"]
-                                      for f in front)
+            assert x["pareto"] or any(f[cost] <= x[cost] and f["error"] <= x["error"] for f in front)
     dam = r["cases"]["dam_break"]["runs"]
     assert dam[1]["particles"] > dam[0]["particles"] and dam[2]["label"] == "cfl=0.8"
     if "impact_pressure" not in pareto.sweeps():
@@ -47,14 +47,14 @@ def test_pareto_front_keeps_only_undominated_points():
 
 def _synthetic_case():
     runs = [{"factor": "resolution", "label": f"dx=a/{n}", "level": f"dx=a/{n}", "overrides": {"spacing": 0.146 / n},
-             "error": e, "wall_s_per_sim_s": c} for n, e, c in ((9, 0.06, 10.0), (12, 0.05, 30.0), (18, 0.033, 90.0))]
+             "error": e, "cpu_s_per_sim_s": c, "wall_s_per_sim_s": 3 * c} for n, e, c in ((9, 0.06, 10.0), (12, 0.05, 30.0), (18, 0.033, 90.0))]
     runs.append({"factor": "cfl", "label": "cfl=0.8", "level": "dx=a/12", "overrides": {"cfl": 0.8},
-                 "error": 0.055, "wall_s_per_sim_s": 20.0})
-    pareto.mark_front(runs)
+                 "error": 0.055, "cpu_s_per_sim_s": 20.0, "wall_s_per_sim_s": 60.0})
+    pareto.mark_front(runs, "cpu_s_per_sim_s")
     return {"error_label": "surge-front RMS error vs Koshizuka & Oka 1996 [-]", "centre": "dx=a/12", "runs": runs}
 
 
-MACHINE = {"device": "cpu", "device_name": "CPU", "host_cores": 2, "kind": "cpu"}
+MACHINE = {"device": "cpu", "device_name": "CPU", "host_cpu": "x86", "host_cores": 2, "kind": "cpu"}
 
 
 def test_figure_with_matplotlib_names_axes_units_and_every_series():
@@ -62,7 +62,7 @@ def test_figure_with_matplotlib_names_axes_units_and_every_series():
     spec = pareto.figure("dam_break", _synthetic_case(), MACHINE, "default")
     fig = figures.draw_matplotlib(spec, figures.pyplot())
     ax = fig.axes[0]
-    assert "[s/s]" in ax.get_xlabel() and "Koshizuka" in ax.get_ylabel()
+    assert "CPU seconds per simulated second [s/s]" in ax.get_xlabel() and "Koshizuka" in ax.get_ylabel()
     assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
     assert "dam_break" in ax.get_title() and "dx=a/9 .. dx=a/18" in ax.get_title() and "CPU" in ax.get_title()
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
@@ -80,3 +80,15 @@ def test_figure_without_matplotlib_falls_back_to_the_builtin_plotter(tmp_path, m
     assert img.shape == (420, 640, 3) and (img != 255).any(axis=2).mean() > 0.01  # something drawn
     text = read_png_text(path)
     assert "dam_break" in text["Title"] and "Pareto front" in text["Description"] and "[s/s]" in text["Comment"]
+
+
+def test_budget_table_picks_the_cheapest_run_within_each_budget_and_its_gpu_twin():
+    cpu = {"machine": MACHINE, "cases": {"dam_break": _synthetic_case()}}
+    gpu_case = _synthetic_case()
+    for run in gpu_case["runs"]:
+        run["wall_s_per_sim_s"] = run["cpu_s_per_sim_s"] / 10
+    gpu = {"machine": {**MACHINE, "kind": "gpu"}, "cases": {"dam_break": gpu_case}}
+    rows = pareto.budget_table(cpu, gpu, {"dam_break": (0.056, 0.04, 0.01)}).splitlines()[2:]
+    assert "cfl=0.8" in rows[0] and "| 20 (60) | 2 |" in rows[0]  # cheaper than a/12 at 0.05
+    assert "spacing=0.00811" in rows[1] and "| 90 (270) | 9 |" in rows[1]
+    assert "no run within it" in rows[2]

@@ -4,6 +4,7 @@
   hetfluid-bench perf [--particles N] [--frames F] [--device D] [--compare-example] [--json F]
   hetfluid-bench stress [--case NAME] [--quick] [--device D] [--json F] [--markdown F] [--list]
   hetfluid-bench pareto [--case NAME] [--quick | --size S] [--device D] [--json F] [--out DIR] [--max-wall S]
+  hetfluid-bench pareto --from-json CPU.json [--from-json GPU.json] [--out DIR]
 """
 
 from __future__ import annotations
@@ -66,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", help="write the results here (default: DIR/pareto_cpu|gpu.json with --out)")
     r.add_argument("--out", metavar="DIR", help="write one PNG per case here (error against cost, log-log)")
     r.add_argument("--max-wall", type=float, metavar="S", help="start no run after S seconds (the rest is listed)")
+    r.add_argument("--from-json", action="append", metavar="F", help="no runs: draw saved results (--out DIR) and "
+                   "print the error-budget table (a CPU and a GPU file: both costs)")
     return p
 
 

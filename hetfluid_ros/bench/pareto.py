@@ -121,18 +121,25 @@ def run_restitution(device: str, overrides: dict, size: str) -> dict:
     return r
 
 
-IMPACT_ERRORS = ("peak_pressure_error", "first_peak_error", "peak_error", "impact_peak_error")
+def impact_module():
+    """bench/validate_impact.py (the Lobovsky 2014 tank, issue 8), or None before it exists."""
+    try:
+        from . import validate_impact
+    except ImportError:
+        return None
+    return validate_impact
 
 
 def run_impact_pressure(device: str, overrides: dict, size: str) -> dict:
-    from .validate import CASES
-
-    case = CASES["impact_pressure"]
-    figures = case(**_accepted(case, device=device, quick=True, progress=False, overrides=overrides))
-    key = next((k for k in IMPACT_ERRORS if k in figures), None) or next(
-        k for k, v in sorted(figures.items()) if "error" in k and isinstance(v, (int, float)))
-    figures["pareto_error"] = float(figures[key])
-    figures["pareto_error_figure"] = key
+    case = impact_module().case_impact_pressure
+    r = case(**_accepted(case, device=device, quick=True, progress=False, overrides=overrides))
+    figures = {k: v for k, v in r.items() if not isinstance(v, (dict, list))}
+    peaks = []
+    for sensor, values in sorted(r.get("sensors", {}).items()):
+        figures.update({f"{sensor}_{k}": v for k, v in values.items() if isinstance(v, (int, float))})
+        if "peak_error" in values:
+            peaks.append(abs(float(values["peak_error"])))
+    figures["peak_error_mean"] = float(np.mean(peaks)) if peaks else float("nan")
     return figures
 
 
@@ -172,13 +179,14 @@ def fluid_factors(viscosity: float, fluid_height: float | None) -> list:
             + density_diffusion_factors())
 
 
-def _scene_spacing(name: str) -> float | None:
+def _scene_viscosity(module) -> float:
+    """The viscosity of a case's own scene (``SCENE`` in its module, if it names one), else 0.5 Pa s."""
     from ..sim.scenes import SceneError, load_scene
 
     try:
-        return float(load_scene(name).config.spacing)
-    except (SceneError, OSError, ValueError):
-        return None
+        return float(load_scene(getattr(module, "SCENE")).config.viscosity)
+    except (AttributeError, SceneError, OSError, ValueError):
+        return 0.5
 
 
 def sweeps() -> dict:
@@ -210,13 +218,14 @@ def sweeps() -> dict:
             {"quick": 0, "default": 0, "fine": 0}, [],
             note="no fluid: CFL, EOS, integrator, viscosity, coupling and density diffusion do not apply"),
     }
-    base = _scene_spacing("impact_pressure")
-    if base is not None:
-        scale = {"quick": [2.0, 1.5], "default": [2.0, 1.5, 1.25, 1.0], "fine": [1.5, 1.0, 0.75, 0.5]}
+    impact = impact_module()
+    if impact is not None:  # spacings H/n of the water column height H
+        fractions = {"quick": [10, 15], "default": [10, 15, 20, 30], "fine": [15, 30, 45, 60]}
         out["impact_pressure"] = Sweep(
-            "impact_pressure", run_impact_pressure, "pareto_error", "first impact-peak error vs Lobovsky 2014 [-]",
-            {s: [(f"dx={base * f:.4g} m", {"spacing": round(base * f, 7)}) for f in v] for s, v in scale.items()},
-            {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, None))
+            "impact_pressure", run_impact_pressure, "peak_error_mean",
+            "first impact-peak pressure error vs Lobovsky 2014, mean over the sensors [-]",
+            {s: [(f"dx=H/{n}", {"spacing": round(impact.H / n, 7)}) for n in v] for s, v in fractions.items()},
+            {"quick": 0, "default": 1, "fine": 1}, fluid_factors(_scene_viscosity(impact), None))
     return out
 
 
@@ -225,9 +234,9 @@ CASE_ORDER = ("dam_break", "hydrostatic", "impact_pressure", "floating_box", "re
 
 def missing_reason(name: str) -> str | None:
     """Why a known case cannot run yet (None if it can)."""
-    if name == "impact_pressure" and "impact_pressure" not in sweeps():
-        return ("skipped: no impact_pressure validation case and scene yet (issue 8, the Lobovsky 2014 tank); "
-                "it joins the sweep as soon as they exist")
+    if name == "impact_pressure" and impact_module() is None:
+        return ("skipped: no impact_pressure validation case yet (bench/validate_impact.py, issue 8: the "
+                "Lobovsky 2014 tank); it joins the sweep as soon as it exists")
     return None
 
 
@@ -350,6 +359,8 @@ def run(names, device: str, size: str = "default", max_wall: float | None = None
         result["cases"][name] = {"error_figure": sweep.error, "error_label": sweep.error_label,
                                  "centre": sweep.levels[size][sweep.centre[size]][0], "note": sweep.note, "runs": []}
         todo += [(name, r) for r in plan(sweep, size)]
+    # every case's ladder first, then the factors: a --max-wall cut leaves each case its front
+    todo.sort(key=lambda item: item[1]["factor"] != "resolution")
     t0 = time.perf_counter()
     for k, (name, spec) in enumerate(todo, 1):
         elapsed = time.perf_counter() - t0
@@ -368,15 +379,26 @@ def run(names, device: str, size: str = "default", max_wall: float | None = None
                  f"({row['cpu_s_per_sim_s']:.3g} CPU-s/sim-s), {row['particles']} particles, {row['wall_s']:.1f} s")
         runs = result["cases"][name]["runs"]
         runs.append(row)
-        mark_front(runs)
+        mark_front(runs, cost_key(result["machine"]))
         if after_run is not None:
             after_run(result)
     result["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
     return result
 
 
-def mark_front(runs: list[dict]) -> None:
-    pts = [(r.get("wall_s_per_sim_s", math.nan), r.get("error", math.nan)) for r in runs]
+def cost_key(machine: dict) -> str:
+    """The cost the front is drawn on: wall seconds on a GPU; process CPU seconds on the CPU device,
+    where Warp runs kernels on the calling thread, so CPU time is the wall time of an idle machine
+    (the shared 2-core machine's wall time is mostly waiting; the JSON keeps both)."""
+    return "cpu_s_per_sim_s" if machine["kind"] == "cpu" else "wall_s_per_sim_s"
+
+
+COST_LABELS = {"cpu_s_per_sim_s": "cost: process CPU seconds per simulated second [s/s]",
+               "wall_s_per_sim_s": "cost: wall seconds per simulated second [s/s]"}
+
+
+def mark_front(runs: list[dict], key: str = "wall_s_per_sim_s") -> None:
+    pts = [(r.get(key, math.nan), r.get("error", math.nan)) for r in runs]
     front = set(pareto_front(pts))
     for i, r in enumerate(runs):
         r["pareto"] = i in front
@@ -389,29 +411,27 @@ MARKERS = {"cfl": "s", "eos": "D", "integrator": "v", "viscosity": "^", "pressur
 def figure(name: str, case: dict, machine: dict, size: str):
     from .figures import Figure
 
+    key = cost_key(machine)
     runs = [r for r in case["runs"] if "error" in r]
     ladder = [r for r in runs if r["factor"] == "resolution"]
     where = f"{machine['device']} ({machine['device_name']})" if machine["kind"] == "gpu" else \
-        f"CPU ({machine['host_cores']} cores, shared)"
+        f"CPU ({machine['host_cpu']}, {machine['host_cores']} cores, shared)"
     levels = f"{ladder[0]['level']} .. {ladder[-1]['level']}" if ladder else ""
     fig = Figure(f"{name}: error against cost, resolution {levels}, factors at {case['centre']}\n"
-                 f"device {where}, sweep size '{size}'",
-                 "cost: wall seconds per simulated second [s/s]", case["error_label"], log=True,
+                 f"device {where}, sweep size '{size}'", COST_LABELS[key], case["error_label"], log=True,
                  note="one factor at a time around the centre rung; circled: Pareto front "
                       "(no cheaper run is more accurate). Source: hetfluid-bench pareto")
     if ladder:
-        fig.line([r["wall_s_per_sim_s"] for r in ladder], [r["error"] for r in ladder],
-                 "simulation, resolution ladder (defaults)", color="tab:blue",
+        fig.line([r[key] for r in ladder], [r["error"] for r in ladder],
+                 "simulation, resolution ladder (other settings at their defaults)", color="tab:blue",
                  annotations=[r["level"] for r in ladder])
-    for factor in dict.fromkeys(r["factor"] for r in runs if r["factor"] != "resolution"):
-        group = [r for r in runs if r["factor"] == factor]
-        for r in group:
-            fig.markers([r["wall_s_per_sim_s"]], [r["error"]], f"simulation, {r['label']} at {r['level']}",
-                        marker=MARKERS.get(factor, "*"))
-    front = [r for r in runs if r.get("pareto")]
-    front.sort(key=lambda r: r["wall_s_per_sim_s"])
+    for r in runs:
+        if r["factor"] != "resolution":
+            fig.markers([r[key]], [r["error"]], f"simulation, {r['label']} at {r['level']}",
+                        marker=MARKERS.get(r["factor"], "*"))
+    front = sorted((r for r in runs if r.get("pareto")), key=lambda r: r[key])
     if front:
-        fig.front([r["wall_s_per_sim_s"] for r in front], [r["error"] for r in front],
+        fig.front([r[key] for r in front], [r["error"] for r in front],
                   "Pareto front (no cheaper run is more accurate)")
     return fig
 
@@ -430,19 +450,23 @@ def write_figures(result: dict, folder) -> list[str]:
     return written
 
 
-def cheapest_within(case: dict, budget: float) -> dict | None:
+def cheapest_within(case: dict, budget: float, key: str) -> dict | None:
     ok = [r for r in case.get("runs", []) if "error" in r and r["error"] <= budget]
-    return min(ok, key=lambda r: r["wall_s_per_sim_s"]) if ok else None
+    return min(ok, key=lambda r: r[key]) if ok else None
 
 
 def budget_table(cpu: dict, gpu: dict | None, budgets: dict) -> str:
-    """Markdown: for each case and error budget, the cheapest measured setting and its cost."""
-    lines = ["| case | error budget | settings (cheapest run within it) | error | wall-s per sim-s, CPU | GPU |",
-             "|---|---|---|---|---|---|"]
+    """Markdown: for each case and error budget, the cheapest setting measured on the CPU and the
+    cost of the same setting on the GPU (where the GPU sweep ran it)."""
+    key = cost_key(cpu["machine"])
+    lines = ["| case | error budget | cheapest settings within it | error | CPU s per sim s (wall, busy) "
+             "| GPU wall s per sim s |", "|---|---|---|---|---|---|"]
     for name, values in budgets.items():
         case = cpu["cases"].get(name, {})
+        if "runs" not in case:
+            continue
         for budget in values:
-            best = cheapest_within(case, budget)
+            best = cheapest_within(case, budget, key)
             if best is None:
                 lines.append(f"| {name} | {budget:g} | no run within it | | | |")
                 continue
@@ -453,12 +477,34 @@ def budget_table(cpu: dict, gpu: dict | None, budgets: dict) -> str:
                              if r.get("overrides") == best["overrides"] and "error" in r), None)
                 gpu_cost = f"{twin['wall_s_per_sim_s']:.3g}" if twin else "not in the GPU sweep"
             lines.append(f"| {name} | {budget:g} | {settings} | {best['error']:.3g} | "
-                         f"{best['wall_s_per_sim_s']:.3g} | {gpu_cost} |")
+                         f"{best[key]:.3g} ({best['wall_s_per_sim_s']:.3g}) | {gpu_cost} |")
     return "\n".join(lines)
+
+
+def replot(paths: list[str], folder: str | None, budgets: dict = None) -> int:
+    """``--from-json CPU.json [GPU.json]``: figures of saved results and the error-budget table."""
+    import json
+
+    results = [json.loads(Path(p).read_text()) for p in paths]
+    if folder:
+        for result in results:
+            for path in write_figures(result, folder):
+                print(f"figure: {path}")
+    cpu = next((r for r in results if r["machine"]["kind"] == "cpu"), results[0])
+    gpu = next((r for r in results if r["machine"]["kind"] == "gpu"), None)
+    print(budget_table(cpu, gpu, budgets or BUDGETS))
+    return 0
+
+
+# error budgets of the README table: a loose and a tight one per case (fractions)
+BUDGETS = {"dam_break": (0.06, 0.04), "hydrostatic": (0.05, 0.02), "floating_box": (0.10, 0.03),
+           "restitution": (0.02, 0.005), "impact_pressure": (0.25, 0.15)}
 
 
 def main_args(args, device: str) -> int:
     """``hetfluid-bench pareto`` (called by bench/cli.py)."""
+    if args.from_json:
+        return replot(args.from_json, args.out)
     names = args.case or list(CASE_ORDER)
     unknown = [n for n in names if n not in CASE_ORDER]
     if unknown:
@@ -476,8 +522,8 @@ def main_args(args, device: str) -> int:
             continue
         for r in case["runs"]:
             if "error" in r:
-                print(f"{name:14s} {r['label']:30s} error {r['error']:.4g}  {r['wall_s_per_sim_s']:9.3g} wall-s/sim-s"
-                      f"{'  front' if r['pareto'] else ''}")
+                print(f"{name:14s} {r['label']:30s} error {r['error']:.4g}  {r['wall_s_per_sim_s']:9.3g} wall-s/sim-s "
+                      f"{r['cpu_s_per_sim_s']:9.3g} CPU-s/sim-s{'  front' if r['pareto'] else ''}")
             else:
                 print(f"{name:14s} {r['label']:30s} {r.get('failed', '')}")
     if args.out:
