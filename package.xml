@@ -7,19 +7,34 @@
   <maintainer email="dev@hetfluid.invalid">hetfluid_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- every ROS package the code imports; `pip install .[ros]` (make) brings the PyPI wheels of the
+       first twelve instead, for a machine without a system ROS -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
+  <!-- optional at run time: the simulation_interfaces services are served when it imports -->
+  <exec_depend>simulation_interfaces</exec_depend>
+  <!-- launch/hetfluid.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-trimesh-pip</exec_depend>
+  <!-- no rosdep keys, so pip installs them (`pip install .`, or `make`): warp-lang (NVIDIA Warp),
+       mcap, zstandard (MCAP chunk compression), charset-normalizer (trimesh's text-mesh sniffing) -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

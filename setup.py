@@ -18,21 +18,35 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
     ],
     python_requires=">=3.10",
+    # compatible ranges: a system ROS or another project may pick other versions in them; `make`
+    # installs the tested pins of constraints.txt
     install_requires=[
-        "warp-lang==1.19.0",
-        "numpy==2.4.6",
-        "trimesh==5.2.4",
-        "charset-normalizer==3.5.2",  # trimesh sniffs text mesh files with it (else: a confusing ImportError)
-        "mcap==1.6.0",
-        "zstandard==0.26.0",  # MCAP chunk compression (zstd)
-        "PyYAML==6.0.4",
-        "ros-jazzy-rclpy[fastrtps]==7.1.6",
-        "ros-jazzy-common-interfaces==5.3.6",
+        "warp-lang>=1.19,<2",
+        "numpy>=1.26,<3",  # 1.26: Ubuntu 24.04's, which a system ROS Jazzy is built against
+        "trimesh>=5.0,<6",
+        "charset-normalizer>=3.0,<4",  # trimesh sniffs text mesh files with it (else: a confusing ImportError)
+        "mcap>=1.2,<2",
+        "zstandard>=0.22,<1",  # MCAP chunk compression (zstd)
+        "PyYAML>=6.0,<7",
     ],
-    # rosbags: an independent ROS 2 bag/MCAP reader that checks our recordings decode
-    # plot: figures with axis titles, legends and colour bars (the built-in plotter is the fallback)
-    extras_require={"test": ["pytest==9.2.0", "rosbags==0.11.9", "hypothesis==6.170.15"],
-                    "plot": ["matplotlib==3.11.2"]},
+    extras_require={
+        # ROS 2 Jazzy from PyPI, for a machine without a system ROS (a sourced ROS install has them:
+        # installing them there too would give it a second rclpy)
+        "ros": ["ros-jazzy-rclpy[fastrtps]>=7.1,<8", "ros-jazzy-common-interfaces>=5.3,<6"],
+        # the generators that build simulation_interfaces from interfaces/ (make runs
+        # interfaces/build_simulation_interfaces.sh); with the `ros` extra
+        "interfaces": ["ros-jazzy-ament-cmake>=2.5,<3", "ros-jazzy-ament-cmake-ros>=0.12,<1",
+                       "ros-jazzy-ament-cmake-include-directories>=2.5,<3", "ros-jazzy-ament-cmake-gmock>=2.5,<3",
+                       "ros-jazzy-ament-cmake-gtest>=2.5,<3", "ros-jazzy-ament-cmake-pytest>=2.5,<3",
+                       "ros-jazzy-ament-package>=0.16,<1", "ros-jazzy-python-cmake-module>=0.11,<1",
+                       "catkin_pkg>=1.0,<2"],
+        # rosbags: an independent ROS 2 bag/MCAP reader that checks our recordings decode;
+        # colcon: tests/test_colcon_build.py builds the package the way a ROS user does
+        "test": ["pytest>=8,<10", "rosbags>=0.11,<0.12", "hypothesis>=6.100,<7", "colcon-core>=0.17,<1",
+                 "colcon-ros>=0.5,<1"],
+        # plot: figures with axis titles, legends and colour bars (the built-in plotter is the fallback)
+        "plot": ["matplotlib>=3.8,<4"],
+    },
     zip_safe=True,
     maintainer="hetfluid_ros developers",
     description="GPU SPH fluid + rigid-body simulation node for ROS 2 Jazzy (NVIDIA Warp).",

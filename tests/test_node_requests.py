@@ -6,13 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
+from nav_msgs.msg import Odometry
 from std_msgs.msg import Empty, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from hetfluid_ros.ros import marker_parsing as mp
 from hetfluid_ros.ros import parameters as P
-from hetfluid_ros.ros.runner import (FLUID_ADD, RESET, SPAWN, OutputSettings, SimRunner, build_outputs, build_world,
+from hetfluid_ros.ros.runner import (FLUID_ADD, RESET, SET_STATE, SPAWN, OutputSettings, SimRunner, build_outputs, build_world,
                                      due_outputs, period_frames)
+from hetfluid_ros.sim.rigid.spec import BodySpec
 from hetfluid_ros.sim.scenes import load_scene
 
 # the package ships this mesh, so the tests need nothing outside the checkout
@@ -209,3 +211,79 @@ def test_request_stamps_stay_distinct_within_a_boundary(scene):
     assert a < b < c and {s // runner.frame_dt_ns for s in (a, b, c)} == {1}
     runner.step()
     assert runner.next_request_stamp_ns() == 2 * runner.frame_dt_ns + 1
+
+
+def odometry(name, pos=(0.2, 0.15, 0.3), quat=(0, 0, 0, 1), v=(0, 0, 0), w=(0, 0, 0), frame="world"):
+    m = Odometry(header=Header(frame_id=frame), child_frame_id=name)
+    m.pose.pose = marker(pos=pos, quat=quat).pose
+    m.twist.twist.linear, m.twist.twist.angular = Vector3(x=v[0], y=v[1], z=v[2]), Vector3(x=w[0], y=w[1], z=w[2])
+    return m
+
+
+def test_set_state_teleports_a_body_between_frames(scene):
+    runner = SimRunner(build_world(scene, "cpu", max_spheres_per_body=2000), "world")
+    runner.apply(SPAWN, MarkerArray(markers=[marker(ns="box", id_=1), marker(ns="post", id_=1, pos=(0.3, 0.2, 0.05),
+                                                                            text="static=true")]))
+    runner.step()
+    q = (0.0, 0.0, math.sin(0.3), math.cos(0.3))
+    # twist in the body frame (REP 105): turned by q = 0.6 rad about z into the world frame
+    [r] = runner.apply(SET_STATE, odometry("box/1", pos=(0.1, 0.1, 0.25), quat=q, v=(0.5, 0.0, -0.2), w=(0, 0, 1.0)))
+    assert r.accepted and r.frame == 1, r.reason
+    world_v = (0.5 * math.cos(0.6), 0.5 * math.sin(0.6), -0.2)
+    names, pos, quat = runner.world.body_poses()
+    lin, ang = runner.world.body_velocities()
+    k = names.index("box/1")
+    np.testing.assert_allclose(pos[k], (0.1, 0.1, 0.25), atol=1e-12)
+    np.testing.assert_allclose(quat[k], q, atol=1e-12)
+    np.testing.assert_allclose(lin[k], world_v, atol=1e-12)  # a box: its centre of mass is its origin
+    np.testing.assert_allclose(ang[k], (0, 0, 1.0), atol=1e-12)
+    runner.step()  # it flies on from there: +x, and turning about z
+    names, pos2, _ = runner.world.body_poses()
+    assert pos2[k][0] > 0.1 + 0.8 * world_v[0] * runner.frame_dt and pos2[k][1] > 0.1 + 0.8 * world_v[1] * \
+        runner.frame_dt
+    [r] = runner.apply(SET_STATE, odometry("post/1", pos=(0.35, 0.2, 0.05)))  # a static body moves...
+    assert r.accepted, r.reason
+    before = runner.world.body_poses()[1]
+    assert before[names.index("post/1")][0] == 0.35
+    rejected = runner.apply(SET_STATE, odometry("post/1", v=(1.0, 0, 0)))  # ...but is given no velocity
+    rejected += runner.apply(SET_STATE, odometry("nobody/1"))
+    rejected += runner.apply(SET_STATE, odometry("box/1", frame="map"))
+    rejected += runner.apply(SET_STATE, odometry("box/1", quat=(0, 0, 0, 0)))
+    rejected += runner.apply(SET_STATE, odometry("box/1", v=(math.inf, 0, 0)))
+    rejected += runner.apply(SET_STATE, Marker())
+    assert not any(r.accepted for r in rejected)
+    assert [r.reason.split(":")[0] if ":" in r.reason else r.reason for r in rejected][:2] == \
+        ["body 'post/1' is static", "no body named 'nobody/1'"]
+    assert "world frame" in rejected[2].reason and "norm" in rejected[3].reason and "finite" in rejected[4].reason
+    assert "expected an Odometry" in rejected[5].reason
+    np.testing.assert_array_equal(runner.world.body_poses()[1], before)  # the rejected ones changed nothing
+
+
+def test_a_delete_of_id_0_also_finds_a_plain_scene_name(scene):
+    runner = SimRunner(build_world(scene, "cpu", max_spheres_per_body=2000), "world")
+    runner.world.add_body(BodySpec(name="ball", shape="sphere", size=(0.03,), position=(0.2, 0.15, 0.3)))
+    [r] = runner.apply(SPAWN, MarkerArray(markers=[marker(action=Marker.DELETE, ns="ball", id_=0)]))
+    assert r.accepted and runner.world.body_names() == []
+
+
+def test_an_odometry_message_published_back_restores_the_state(scene):
+    """~/bodies/set_state takes ~/bodies/odometry's conventions (REP 105 twist of the body-frame origin)."""
+    from hetfluid_ros.ros import frames
+
+    runner = SimRunner(build_world(scene, "cpu", max_spheres_per_body=2000), "world")
+    [r] = runner.apply(SPAWN, MarkerArray(markers=[marker(Marker.MESH_RESOURCE, ns="pot", id_=1, scale=(0.02,) * 3,
+                                                          mesh="file://" + str(TEAPOT), pos=(0.2, 0.15, 0.32),
+                                                          text="wx=3 wy=-2 vz=0.5")]))
+    assert r.accepted, r.reason
+    runner.step()
+    w = runner.world
+    [odom] = frames.odometry(runner.stamp_ns, "world", frames.body_states(w))
+    assert np.linalg.norm(w.body_centers_of_mass()[0] - w.body_poses()[1][0]) > 1e-3  # the arm matters
+    before = [np.array(a) for a in (*w.body_velocities(), w.body_centers_of_mass())]
+    [r] = runner.apply(SET_STATE, odom)
+    assert r.accepted, r.reason
+    for got, want in zip((*w.body_velocities(), w.body_centers_of_mass()), before):
+        np.testing.assert_allclose(got, want, atol=1e-9)
+    odom.twist.twist.angular.x = 0.0  # control: another spin gives another centre-of-mass velocity
+    runner.apply(SET_STATE, odom)
+    assert np.abs(w.body_velocities()[0] - before[0]).max() > 1e-3

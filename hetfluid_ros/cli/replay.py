@@ -259,9 +259,7 @@ def compare_recordings(a, b) -> dict:
     """Compare body poses and fluid clouds of two recordings stamp by stamp (exact equality)."""
     from ..io import convert
 
-    meta_a = mcap_read.read_metadata(a)
-    topics = json.loads(meta_a["hetfluid"]["topics"])
-    summary_a = meta_a.get("hetfluid.summary", {})
+    topics = json.loads(mcap_read.read_metadata(a)["hetfluid"]["topics"])
     out = {"equal": True, "compared": 0, "message": ""}
     for key in ("poses", "cloud"):
         topic = topics.get(key)
@@ -270,12 +268,7 @@ def compare_recordings(a, b) -> dict:
         msgs = [{convert.ns_from_time(m.message.header.stamp): m.message for m in mcap_read.iter_messages(p, [topic])}
                 for p in (a, b)]
         common = sorted(set(msgs[0]) & set(msgs[1]))
-        # a live node drops clouds its cloud thread could not keep up with, and says how many
-        dropped = int(summary_a.get("clouds_dropped", 0)) if key == "cloud" else 0
-        missing = len(msgs[1]) - len(common)
-        if len(common) == len(msgs[0]) and 0 < missing <= dropped:
-            out["message"] += f"{topic}: {missing} clouds the live node dropped are not compared. "
-        elif len(common) != len(msgs[0]) or len(common) != len(msgs[1]):
+        if len(common) != len(msgs[0]) or len(common) != len(msgs[1]):
             out["equal"] = False
             out["message"] += f"{topic}: {len(msgs[0])} vs {len(msgs[1])} messages ({len(common)} stamps common). "
         for stamp in common:
@@ -292,8 +285,7 @@ def compare_recordings(a, b) -> dict:
                 out["message"] += f"{topic}: differs at stamp {stamp} ns. "
                 break
     if out["equal"]:
-        out["message"] = f"identical: {out['compared']} pose and cloud messages compared bit for bit" + \
-            (f" ({out['message'].strip()})" if out["message"] else "")
+        out["message"] = f"identical: {out['compared']} pose and cloud messages compared bit for bit"
     return out
 
 
@@ -331,13 +323,14 @@ def republish(path, rate: float = 1.0, inputs_only: bool = False, topics=None, w
     from std_srvs.srv import Trigger
 
     from ..io import msg_defs
+    from ..ros.recording import REQUEST_TOPICS
 
     infos = {t.topic: t for t in mcap_read.list_topics(path)}
     try:
         rec_topics = recording_setup(path, for_resimulation=False)["topics"]
     except (ValueError, KeyError):
         rec_topics = {}
-    request_topics = {rec_topics.get(k) for k in ("spawn", "fluid_add", "reset")} - {None}
+    request_topics = {rec_topics.get(k) for k in REQUEST_TOPICS} - {None}
     reset_topic = rec_topics.get("reset")
     chosen = set(infos)
     if inputs_only:

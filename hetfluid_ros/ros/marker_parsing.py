@@ -75,6 +75,17 @@ class SpawnRequest:
 
 
 @dataclass(frozen=True)
+class BodyStateRequest:
+    """What one ~/set_entity_state message asks for: body ``name`` to this pose and velocity."""
+
+    name: str
+    position: tuple
+    orientation: tuple  # unit quaternion xyzw
+    linear_velocity: tuple  # of the body-frame origin [m/s], in the body frame (REP 105, as ~/bodies/odometry)
+    angular_velocity: tuple  # [rad/s], in the body frame
+
+
+@dataclass(frozen=True)
 class FluidBoxRequest:
     lo: tuple
     hi: tuple
@@ -121,8 +132,9 @@ def check_frame(marker: Marker, frame_id: str) -> None:
                            "(poses must be given in the world frame)")
 
 
-def _pose(marker: Marker) -> tuple[np.ndarray, np.ndarray]:
-    p, q = marker.pose.position, marker.pose.orientation
+def parse_pose(pose) -> tuple[np.ndarray, np.ndarray]:
+    """A geometry_msgs/Pose -> (position, unit quaternion xyzw); RequestError when unusable."""
+    p, q = pose.position, pose.orientation
     pos = np.array([p.x, p.y, p.z], float)
     quat = np.array([q.x, q.y, q.z, q.w], float)
     if not np.all(np.isfinite(pos)):
@@ -200,7 +212,7 @@ def parse_spawn_marker(marker: Marker, frame_id: str) -> SpawnRequest:
     if marker.type not in (Marker.CUBE, Marker.SPHERE, Marker.CYLINDER, Marker.MESH_RESOURCE):
         kind = TYPE_NAMES.get(marker.type, str(marker.type))
         raise RequestError(f"type {kind}: a body must be CUBE, SPHERE, CYLINDER or MESH_RESOURCE")
-    position, quat = _pose(marker)
+    position, quat = parse_pose(marker.pose)
     scale = _scale(marker)
     props = parse_text(marker.text, BODY_KEYS)
     mesh_path = None
@@ -229,6 +241,26 @@ def parse_spawn_marker(marker: Marker, frame_id: str) -> SpawnRequest:
     return SpawnRequest("add", name, spec)
 
 
+def parse_entity_state(odom, frame_id: str) -> BodyStateRequest:
+    """Validate one ~/bodies/set_state message (nav_msgs/Odometry as ~/bodies/odometry publishes it:
+    child_frame_id = body name, pose in ``header.frame_id`` (the world frame or empty), twist in the
+    body frame); RequestError if bad."""
+    name = odom.child_frame_id
+    if not name:
+        raise RequestError("child_frame_id: empty (give the body's name, e.g. 'crate/1')")
+    if odom.header.frame_id.lstrip("/") not in ("", frame_id.lstrip("/")):
+        raise RequestError(f"header.frame_id {odom.header.frame_id!r} is not the world frame {frame_id!r} "
+                           "(poses and twists must be given in the world frame)")
+    position, quat = parse_pose(odom.pose.pose)
+    lin, ang = odom.twist.twist.linear, odom.twist.twist.angular
+    v = np.array([lin.x, lin.y, lin.z], float)
+    w = np.array([ang.x, ang.y, ang.z], float)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+        raise RequestError(f"twist must be finite, got linear {v.tolist()} angular {w.tolist()}")
+    return BodyStateRequest(name, tuple(position.tolist()), tuple(quat.tolist()), tuple(v.tolist()),
+                            tuple(w.tolist()))
+
+
 def parse_fluid_marker(marker: Marker, frame_id: str) -> FluidBoxRequest:
     """Validate one ~/fluid/add marker (CUBE, ADD, axis-aligned); raises RequestError with the reason."""
     if marker.action != Marker.ADD:
@@ -237,7 +269,7 @@ def parse_fluid_marker(marker: Marker, frame_id: str) -> FluidBoxRequest:
     if marker.type != Marker.CUBE:
         kind = TYPE_NAMES.get(marker.type, str(marker.type))
         raise RequestError(f"type {kind}: a fluid box must be a CUBE")
-    position, quat = _pose(marker)
+    position, quat = parse_pose(marker.pose)
     if not np.allclose(np.abs(quat), [0, 0, 0, 1], atol=1e-6):
         raise RequestError(f"pose.orientation must be identity (fluid boxes are axis-aligned), got {quat.tolist()}")
     scale = _scale(marker)

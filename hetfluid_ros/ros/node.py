@@ -3,11 +3,8 @@
 Thin by design: physics lives in ``sim/``, request parsing in :mod:`.marker_parsing`, the frame
 boundary semantics and output building in :mod:`.runner`, recording in :mod:`.recording`.
 
-Threads: the executor (main thread) only queues requests and flips flags, and publishes a status
-on the wall clock while a frame runs longer than the status period; the simulation thread applies
-queued requests at frame boundaries, steps, publishes poses, frames and status every frame and
-records them; the cloud thread (:mod:`.cloud_publisher`) builds, publishes and records the clouds
-from snapshots the simulation thread hands it through a bounded queue that drops old clouds. Service calls that
+Threads: the executor (main thread) only queues requests and flips flags; the simulation thread
+applies queued requests at frame boundaries, steps, publishes and records. Service calls that
 change the simulation (~/reset, ~/step) wait for the simulation thread to apply them (bounded).
 Shutdown: SIGINT/SIGTERM set a flag; the main loop then stops the simulation thread, closes the
 MCAP recording (complete file) and exits 0.
@@ -28,7 +25,6 @@ from dataclasses import dataclass, field
 
 import rclpy
 import rclpy.exceptions
-from rclpy.clock import Clock as WallClock, ClockType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -48,16 +44,13 @@ from ..sim.device import resolve_device
 from ..sim.scenes import SceneError, load_scene
 from ..sim.world import SimulationDiverged
 from . import parameters as P
-from .cloud_publisher import CloudPublisher
 from .frames import frame_prefix
 from .recording import OUTPUT_TOPICS, REQUEST_TOPICS, SessionRecorder, scene_yaml_text
-from .runner import BODY_KEYS, FLUID_ADD, RESET, SPAWN, OutputSettings, RateMeter, SimRunner, build_outputs, \
-    build_world, cloud_snapshot, due_outputs, sim_status
+from .runner import BODY_KEYS, FLUID_ADD, RESET, SET_STATE, SPAWN, OutputSettings, RateMeter, SimRunner, \
+    build_outputs, build_world, due_outputs, sim_status
+from .sim_services import serve_simulation_interfaces
 
 SERVICE_TIMEOUT_S = 60.0
-CLOUD_QUEUE_DEPTH = 2  # snapshots waiting for the cloud thread; a full queue drops the oldest
-STATUS_TICK_S = 0.1  # wall-clock check that ~/status keeps its rate while a frame takes long
-CLOUD_KEYS = ("cloud", "rigid")
 _MSG_TYPES = {"cloud": PointCloud2, "rigid": PointCloud2, "poses": PoseArray, "markers": MarkerArray,
               "tf": tf_message.TFMessage, "odometry": Odometry, "wrenches": WrenchStamped,
               "status": DiagnosticArray, "clock": Clock}
@@ -66,10 +59,24 @@ DIAGNOSTICS_TOPIC = "/diagnostics"  # the aggregator's and rqt_robot_monitor's i
 
 @dataclass
 class _Command:
-    kind: str
+    kind: str  # a request kind (runner.COMMAND_KINDS), or CALL: run ``msg()`` on the simulation thread
     msg: object
     done: threading.Event | None = None
     results: list = field(default_factory=list)
+
+
+CALL = "call"
+
+
+@dataclass
+class _Steps:
+    """A request for ``count`` frames while paused; results = [success, message] once done."""
+
+    count: int
+    done: threading.Event = field(default_factory=threading.Event)
+    results: list = field(default_factory=list)
+    taken: int = 0
+    on_step: object = None  # called on the simulation thread after each frame: on_step(taken, count)
 
 
 class HetfluidNode(Node):
@@ -119,7 +126,10 @@ class HetfluidNode(Node):
                                              REQUEST_TOPICS[SPAWN][2])
         sub_fluid = self.create_subscription(Marker, "~/fluid/add", lambda m: self._enqueue(FLUID_ADD, m),
                                              REQUEST_TOPICS[FLUID_ADD][2])
+        sub_state = self.create_subscription(Odometry, "~/bodies/set_state", lambda m: self._enqueue(SET_STATE, m),
+                                             REQUEST_TOPICS[SET_STATE][2])
         self.topics[SPAWN], self.topics[FLUID_ADD] = sub_spawn.topic_name, sub_fluid.topic_name
+        self.topics[SET_STATE] = sub_state.topic_name
         srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
         self.create_service(Trigger, "~/step", self._on_step)
@@ -142,24 +152,13 @@ class HetfluidNode(Node):
                 flush_interval_s=values["mcap.flush_interval_s"])
             self.get_logger().info(f"recording to {mcap_path}")
 
-        # clouds: built, published and recorded on their own thread (ros/cloud_publisher.py)
-        self._clouds = CloudPublisher(self._emit_cloud, CLOUD_QUEUE_DEPTH)
-        self._clouds_counted = 0
-
-        # ~/status on the wall clock even while one frame takes longer than a status period
-        self._status_lock = threading.Lock()
-        self._last_status = time.perf_counter()
-        self._last_rates: dict = {}
-        self._in_step_since: float | None = None
-        self.create_timer(STATUS_TICK_S, self._status_tick, clock=WallClock(clock_type=ClockType.STEADY_TIME))
-
         # simulation thread
         self._commands: queue.SimpleQueue[_Command] = queue.SimpleQueue()
         self._wake = threading.Event()
         self._stop = threading.Event()
         self.finished = threading.Event()
         self.paused = bool(values["start_paused"])
-        self._step_requests: list[_Command] = []
+        self._step_requests: list[_Steps] = []
         self._lock = threading.Lock()
         self.error: str | None = None
         self._thread = threading.Thread(target=self._run, name="hetfluid-sim", daemon=True)
@@ -167,6 +166,7 @@ class HetfluidNode(Node):
         self.get_logger().info(
             f"scene {self.scene.name!r}: {world.state.count} fluid particles on {self.device}, frame "
             f"{self.runner.frame_dt * 1e3:.2f} ms, bodies {'on' if self.runner.bodies else 'unavailable'}")
+        self.sim_services = serve_simulation_interfaces(self)  # None without the simulation_interfaces package
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self, d: P.ParamDef) -> None:
@@ -219,104 +219,141 @@ class HetfluidNode(Node):
         self._wake.set()
         return cmd
 
+    def apply_request(self, kind: str, msg, timeout: float = SERVICE_TIMEOUT_S) -> list:
+        """Queue one request (recorded like a topic request) and wait until it is applied; returns
+        its RequestResults. Raises TimeoutError."""
+        cmd = self._enqueue(kind, msg, threading.Event())
+        if not cmd.done.wait(timeout):
+            raise TimeoutError("timed out waiting for the simulation thread")
+        return cmd.results
+
     def _on_reset(self, request, response):
-        cmd = self._enqueue(RESET, Empty(), threading.Event())
-        if not cmd.done.wait(SERVICE_TIMEOUT_S):
-            response.success, response.message = False, "timed out waiting for the simulation thread"
+        try:
+            r = self.apply_request(RESET, Empty())[0]
+        except TimeoutError as exc:
+            response.success, response.message = False, str(exc)
             return response
-        r = cmd.results[0]
         response.success, response.message = r.accepted, f"{r.reason} (frame {r.frame})"
         return response
 
-    def _on_pause(self, request, response):
+    def set_paused(self, paused: bool) -> bool:
+        """Pause or resume stepping; returns whether it was paused. Steps still waiting when
+        stepping resumes fail."""
         with self._lock:
             was = self.paused
-            self.paused = bool(request.data)
+            self.paused = bool(paused)
             stale = [] if self.paused else self._step_requests[:]
             if not self.paused:
                 self._step_requests.clear()
-        for cmd in stale:  # a ~/step still waiting when stepping resumed
-            cmd.results[:] = [False, "resumed before the step was taken"]
+        for cmd in stale:
+            cmd.results[:] = [False, "resumed before the steps were taken"]
             cmd.done.set()
         self._wake.set()
+        return was
+
+    def _on_pause(self, request, response):
+        was = self.set_paused(request.data)
         response.success = True
         response.message = f"{'paused' if request.data else 'running'} (was {'paused' if was else 'running'}) " \
                            f"at frame {self.runner.frame_index}"
         return response
 
     def _on_step(self, request, response):
+        response.success, response.message = self.step_frames(1)
+        return response
+
+    def step_frames(self, count: int, on_step=None) -> tuple[bool, str]:
+        """Step ``count`` frames while paused (queued requests are applied first); blocks until they
+        are done. Fails at once when not paused; gives up when no frame completes for
+        SERVICE_TIMEOUT_S. ``on_step(taken, count)`` runs on the simulation thread after each frame."""
         with self._lock:
             if not self.paused:
-                response.success, response.message = False, "not paused: call ~/pause with data=true first"
-                return response
-            cmd = _Command("step", None, threading.Event())
+                return False, "not paused: pause first (~/pause with data=true, or SetSimulationState PAUSED)"
+            cmd = _Steps(int(count), on_step=on_step)
             self._step_requests.append(cmd)
         self._wake.set()
-        if not cmd.done.wait(SERVICE_TIMEOUT_S):
-            response.success, response.message = False, "timed out waiting for the simulation thread"
-            return response
-        response.success = bool(cmd.results and cmd.results[0])
-        response.message = cmd.results[1] if len(cmd.results) > 1 else ""
-        return response
+        taken = -1
+        while not cmd.done.wait(SERVICE_TIMEOUT_S):
+            if cmd.taken == taken:
+                return False, f"timed out waiting for the simulation thread ({cmd.taken} of {count} frames taken)"
+            taken = cmd.taken
+        return bool(cmd.results and cmd.results[0]), cmd.results[1] if len(cmd.results) > 1 else ""
+
+    def call_on_sim_thread(self, fn, timeout: float = SERVICE_TIMEOUT_S):
+        """Run ``fn()`` on the simulation thread at the next frame boundary (also while paused or
+        stopped) and return its result: the world is only ever touched from that thread.
+        Raises TimeoutError; re-raises what ``fn`` raised."""
+        cmd = self._enqueue(CALL, fn, threading.Event())
+        if not cmd.done.wait(timeout):
+            raise TimeoutError("timed out waiting for the simulation thread")
+        ok, value = cmd.results
+        if not ok:
+            raise value
+        return value
 
     # -- simulation thread --------------------------------------------------------------------
     def _run(self) -> None:
         runner = self.runner
         meter = RateMeter()
+        last_status = time.perf_counter()
         pace_wall, pace_sim = time.perf_counter(), runner.sim_time
         try:
             self._publish_outputs([*BODY_KEYS, "cloud"] + (["clock"] if self.settings.publish_clock else []))
             while not self._stop.is_set():
                 applied = self._apply_commands()
                 with self._lock:
-                    step_cmd = self._step_requests.pop(0) if (self.paused and self._step_requests) else None
+                    step_cmd = self._step_requests[0] if (self.paused and self._step_requests) else None
                     paused = self.paused
                 if paused and step_cmd is None:
                     if applied:  # show the change now; not recorded (a recording has one output set per frame)
                         self._publish_outputs([*BODY_KEYS, "cloud"], record=False)
-                    if self._status_due():
-                        self._publish_status(self._rates(meter), "paused")
+                    if time.perf_counter() - last_status >= self.status_period:
+                        self._publish_status(meter.take(), "paused")
+                        last_status = time.perf_counter()
                     self._wake.wait(0.05)
                     self._wake.clear()
                     pace_wall, pace_sim = time.perf_counter(), runner.sim_time
                     continue
                 if self.error is not None:  # diverged or failed: keep reporting, wait for ~/reset
                     if step_cmd:
-                        step_cmd.results[:] = [False, f"stopped, call ~/reset first: {self.error}"]
-                        step_cmd.done.set()
-                    if self._status_due():
-                        self._publish_status(self._rates(meter), "stopped; waiting for ~/reset", level="error")
+                        self._finish_steps(step_cmd, False, f"stopped, call ~/reset first: {self.error}")
+                    if time.perf_counter() - last_status >= self.status_period:
+                        self._publish_status(meter.take(), "stopped; waiting for ~/reset", level="error")
+                        last_status = time.perf_counter()
                     self._wake.wait(0.05)
                     self._wake.clear()
                     continue
                 try:
-                    self._in_step_since = time.perf_counter()
                     stats = runner.step()
                 except Exception as exc:  # diverged, or a failure inside the step: stop stepping, keep serving
                     self.error = f"diverged: {exc}" if isinstance(exc, SimulationDiverged) \
                         else f"step failed: {type(exc).__name__}: {exc}"
                     self.get_logger().error(f"simulation {self.error}; waiting for ~/reset")
-                    self._publish_status(self._rates(meter), self.error, level="error")
+                    self._publish_status(meter.take(), self.error, level="error")
                     if step_cmd:
-                        step_cmd.results[:] = [False, self.error]
-                        step_cmd.done.set()
+                        self._finish_steps(step_cmd, False, self.error)
                     continue
-                finally:
-                    self._in_step_since = None
                 if stats.retries:
                     self.get_logger().warning(f"frame {runner.frame_index}: unstable step, retried {stats.retries}x "
                                               f"with a smaller dt (now {stats.dt:.2e} s)")
                 meter.add(stats, runner.frame_dt)
                 due = due_outputs(self.settings, runner.frame_index, runner.frame_dt)
+                meter.clouds += "cloud" in due
                 self._publish_outputs(due)
                 if step_cmd:
-                    step_cmd.results[:] = [True, f"stepped to frame {runner.frame_index} "
-                                                 f"(t={runner.sim_time:.4f} s, {stats.substeps} substeps)"]
-                    step_cmd.done.set()
-                if self._status_due():
-                    self._publish_status(self._rates(meter), "running")
+                    step_cmd.taken += 1
+                    if step_cmd.on_step is not None:
+                        step_cmd.on_step(step_cmd.taken, step_cmd.count)
+                    if step_cmd.taken >= step_cmd.count:
+                        self._finish_steps(step_cmd, True, f"stepped {step_cmd.count} frame"
+                                           f"{'s' if step_cmd.count != 1 else ''} to frame {runner.frame_index} "
+                                           f"(t={runner.sim_time:.4f} s, {stats.substeps} substeps in the last)")
+                now = time.perf_counter()
+                if now - last_status >= self.status_period:
+                    self._publish_status(meter.take(), "running")
+                    last_status = now
                 if self.duration > 0 and runner.sim_time >= self.duration - 1e-9:
-                    self._publish_status(self._rates(meter), f"duration {self.duration:g} s reached")
+                    self._publish_status(meter.take(), f"duration {self.duration:g} s reached")
                     self.finished.set()
                     break
                 pace_wall, pace_sim = self._pace(pace_wall, pace_sim)
@@ -325,6 +362,13 @@ class HetfluidNode(Node):
             self.error = repr(exc)
             self.finished.set()
             raise
+
+    def _finish_steps(self, cmd: _Steps, ok: bool, message: str) -> None:
+        with self._lock:
+            if cmd in self._step_requests:
+                self._step_requests.remove(cmd)
+        cmd.results[:] = [ok, message]
+        cmd.done.set()
 
     def _pace(self, wall0: float, sim0: float) -> tuple[float, float]:
         rtf = self.real_time_factor
@@ -347,6 +391,13 @@ class HetfluidNode(Node):
             except queue.Empty:
                 return applied
             runner = self.runner
+            if cmd.kind == CALL:  # a query or action of the node itself: not a recorded request
+                try:
+                    cmd.results = [True, cmd.msg()]
+                except Exception as exc:  # handed back to the caller's thread
+                    cmd.results = [False, exc]
+                cmd.done.set()
+                continue
             stamp = runner.next_request_stamp_ns()
             cmd.results = runner.apply(cmd.kind, cmd.msg)
             applied = True
@@ -365,52 +416,21 @@ class HetfluidNode(Node):
                 cmd.done.set()
 
     def _publish_outputs(self, keys, record: bool = True) -> None:
-        """Publish (and record) the outputs due; the clouds go to the cloud thread as a snapshot."""
         if not keys:
             return
-        try:  # everything is checked before anything goes out: a non-finite frame publishes nothing
-            clouds = cloud_snapshot(self.runner, keys, self.settings, record)
-            msgs = build_outputs(self.runner, [k for k in keys if k not in CLOUD_KEYS], self.settings)
+        try:
+            msgs = build_outputs(self.runner, keys, self.settings)
         except convert.NonFiniteError as exc:
             self._publish_status({}, f"frame {self.runner.frame_index} not published: {exc}", level="error")
             return
-        for key in ("clock", "tf", "poses", "markers", "odometry", "wrenches"):
+        for key in ("clock", "tf", "cloud", "rigid", "poses", "markers", "odometry", "wrenches"):
             if key in msgs:
                 self._emit(key, msgs[key], record)
-        if clouds is not None:
-            self._clouds.submit(clouds)
-
-    def _emit_cloud(self, key, msg, record: bool, stamp_ns: int) -> None:
-        """Cloud thread: publish and record one built cloud (the frame's stamp, not the runner's by now)."""
-        self._pubs[key].publish(msg)
-        if record and self.recorder is not None:
-            self.recorder.output(key, msg, stamp_ns)
-
-    def _rates(self, meter: RateMeter) -> dict:
-        """The rates since the last status; clouds counted as the cloud thread published them."""
-        published = self._clouds.published
-        meter.clouds, self._clouds_counted = published - self._clouds_counted, published
-        self._last_rates = meter.take()
-        return self._last_rates
-
-    def _status_due(self) -> bool:
-        return time.perf_counter() - self._last_status >= self.status_period
-
-    def _status_tick(self) -> None:
-        """Executor thread: while one frame takes longer than the status period, say so on time."""
-        since = self._in_step_since
-        if since is None or not self._status_due():
-            return
-        self._publish_status(self._last_rates, f"running; frame {self.runner.frame_index + 1} in progress for "
-                                               f"{time.perf_counter() - since:.1f} s")
 
     def _publish_status(self, rates: dict, message: str, level: str | None = None) -> None:
         if level is None:
             level = "error" if self.error else "ok"
-        extra = {"paused": self.paused, "real_time_factor_target": self.real_time_factor,
-                 "clouds_dropped": self._clouds.dropped}
-        if self._clouds.error:
-            extra["cloud_error"] = self._clouds.error
+        extra = {"paused": self.paused, "real_time_factor_target": self.real_time_factor}
         if self.error:
             extra["error"] = self.error
             message = f"{message}; error: {self.error}" if self.error not in message else message
@@ -418,9 +438,7 @@ class HetfluidNode(Node):
         if self.scene.warnings:  # repeated, so that a late subscriber sees them too
             statuses.append(convert.diagnostic_status("hetfluid: scene", "warn", "; ".join(self.scene.warnings),
                                                       {"warnings": len(self.scene.warnings)}))
-        with self._status_lock:
-            self._last_status = time.perf_counter()
-            self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, statuses))
+        self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, statuses))
 
     def _emit(self, key, msg, record: bool = True) -> None:
         """Publish (each of a list: odometry, wrenches) and record; /tf without tf2_msgs is recorded only."""
@@ -440,11 +458,10 @@ class HetfluidNode(Node):
         self._wake.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join()
-        self._clouds.stop()  # the queued clouds reach the recording before it closes
         if self.recorder is not None:
             self.recorder.close({"frames": self.runner.frame_index, "sim_time_s": self.runner.sim_time,
                                  "requests_recorded": self.recorder.requests_recorded,
-                                 "clouds_dropped": self._clouds.dropped, "error": self.error or ""})
+                                 "error": self.error or ""})
             self.get_logger().info(f"recording complete: {self.recorder.path}")
 
 

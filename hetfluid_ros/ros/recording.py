@@ -22,7 +22,7 @@ from ..io.mcap_log import McapRecorder
 
 # request kinds (ros.runner uses the same names; defined here so that reading a recording's layout
 # does not import the simulation, and with it Warp)
-SPAWN, FLUID_ADD, RESET = "spawn", "fluid_add", "reset"
+SPAWN, FLUID_ADD, RESET, SET_STATE = "spawn", "fluid_add", "reset", "set_state"
 
 METADATA_NAME = "hetfluid"
 SUMMARY_NAME = "hetfluid.summary"
@@ -58,6 +58,8 @@ REQUEST_TOPICS = {
     SPAWN: ("spawn", "visualization_msgs/msg/MarkerArray", REQUEST_QOS),
     FLUID_ADD: ("fluid/add", "visualization_msgs/msg/Marker", REQUEST_QOS),
     RESET: ("reset", "std_msgs/msg/Empty", REQUEST_QOS),
+    # nav_msgs/Odometry: child_frame_id = body name, pose + twist (also the topic the node subscribes)
+    SET_STATE: ("bodies/set_state", "nav_msgs/msg/Odometry", REQUEST_QOS),
 }
 
 

@@ -19,21 +19,24 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from nav_msgs.msg import Odometry
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..io import convert
 from ..io.tf_message import TFMessage
 from ..sim.budget import Budget
+from ..sim.rigid.bodies import quat_to_matrix_np
 from ..sim.scenes import Scene, containment
 from ..sim.world import FrameStats, World
-from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_fluid_marker, parse_spawn_marker
 from . import frames
-from .cloud_publisher import CloudSnapshot
-from .recording import FLUID_ADD, RESET, SPAWN
+from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_entity_state, parse_fluid_marker, \
+    parse_spawn_marker
+from .recording import FLUID_ADD, RESET, SET_STATE, SPAWN
 
-COMMAND_KINDS = (SPAWN, FLUID_ADD, RESET)
+COMMAND_KINDS = (SPAWN, FLUID_ADD, RESET, SET_STATE)
 """Request kinds; their topics are ``~/spawn`` (MarkerArray), ``~/fluid/add`` (Marker), ``~/reset`` (the
-service; recorded as std_msgs/Empty on the service's name)."""
+service; recorded as std_msgs/Empty on the service's name), ``~/bodies/set_state`` (nav_msgs/Odometry;
+also what the simulation_interfaces SetEntityState service is recorded as)."""
 
 
 def bodies_supported(world: World) -> bool:
@@ -46,8 +49,8 @@ def bodies_supported(world: World) -> bool:
 class RequestResult:
     """The outcome of one request (one marker, one fluid box, one reset)."""
 
-    kind: str  # spawn | fluid_add | reset
-    action: str  # ADD, DELETE, DELETEALL, RESET
+    kind: str  # spawn | fluid_add | reset | set_state
+    action: str  # ADD, DELETE, DELETEALL, RESET, SET
     target: str  # body name, 'fluid', 'world'
     accepted: bool
     reason: str  # what happened, or why it was refused
@@ -134,15 +137,18 @@ class SimRunner:
             return [self._guarded(FLUID_ADD, msg, self._apply_fluid)]
         if kind == RESET:
             return [self._guarded(RESET, msg, self._apply_reset)]
+        if kind == SET_STATE:
+            return [self._guarded(SET_STATE, msg, self._apply_set_state)]
         return [self._result(str(kind), "?", "?", False, f"unknown request kind {kind!r}")]
 
     def _guarded(self, kind, msg, apply) -> RequestResult:
         try:
             return apply(msg)
         except Exception as exc:  # the request fails, the simulation goes on
-            action = ACTION_NAMES.get(getattr(msg, "action", None), "RESET" if kind == RESET else "?")
+            action = ACTION_NAMES.get(getattr(msg, "action", None),
+                                      {RESET: "RESET", SET_STATE: "SET"}.get(kind, "?"))
             target = "world" if kind == RESET else "fluid" if kind == FLUID_ADD else \
-                marker_name(msg) if isinstance(msg, Marker) else "?"
+                marker_name(msg) if isinstance(msg, Marker) else getattr(msg, "child_frame_id", "?")
             return self._result(kind, action, target, False, f"failed: {type(exc).__name__}: {exc}")
 
     def _result(self, kind, action, target, ok, reason, warning="") -> RequestResult:
@@ -151,6 +157,26 @@ class SimRunner:
     def _apply_reset(self, _msg) -> RequestResult:
         self.world.reset()  # World.reset() owns what a reset means for bodies
         return self._result(RESET, "RESET", "world", True, f"scene restored ({self.world.state.count} fluid particles)")
+
+    def _apply_set_state(self, odom) -> RequestResult:
+        if not isinstance(odom, Odometry):
+            return self._result(SET_STATE, "SET", "?", False, f"expected an Odometry, got {type(odom).__name__}")
+        name = odom.child_frame_id
+        try:
+            req = parse_entity_state(odom, self.frame_id)
+        except RequestError as exc:
+            return self._result(SET_STATE, "SET", name, False, str(exc))
+        if not self.bodies:
+            return self._result(SET_STATE, "SET", name, False, "rigid bodies are not available in this build")
+        r = quat_to_matrix_np(np.array([req.orientation]))[0]  # twist: body frame (REP 105) -> world
+        v, w = r @ np.array(req.linear_velocity), r @ np.array(req.angular_velocity)
+        try:
+            self.world.set_body_state(req.name, req.position, req.orientation, v, w)
+        except ValueError as exc:
+            return self._result(SET_STATE, "SET", name, False, str(exc))
+        p = req.position
+        return self._result(SET_STATE, "SET", name, True, f"moved to ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m, "
+                            f"velocity ({v[0]:.4g}, {v[1]:.4g}, {v[2]:.4g}) m/s (world frame)")
 
     def _apply_spawn(self, marker: Marker) -> RequestResult:
         action = ACTION_NAMES.get(marker.action, str(marker.action))
@@ -168,6 +194,8 @@ class SimRunner:
         if req.action == "delete":
             if w.remove_body(req.name):
                 return self._result(SPAWN, action, name, True, "removed")
+            if marker.id == 0 and w.remove_body(marker.ns):  # a scene body's plain name, e.g. 'ball'
+                return self._result(SPAWN, action, marker.ns, True, "removed")
             return self._result(SPAWN, action, name, False, f"no body named {name!r}")
         replaced = req.name in w.body_names()
         try:
@@ -271,14 +299,20 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
     w, stamp, fid = runner.world, runner.stamp_ns, runner.frame_id
     out = {}
     keys = list(keys)
-    clouds = cloud_snapshot(runner, keys, settings)
+    if "cloud" in keys:
+        pos, rho, vel = w.positions(), w.densities(), w.velocities()
+        convert.check_finite("fluid state", pos, rho, vel)
     if any(k in keys for k in ("poses", "markers", "rigid")) and runner.bodies:
         names, bpos, bquat = w.body_poses()
         convert.check_finite("body poses", bpos, bquat)
     states = frames.body_states(w, runner.body_frame_prefix) \
         if runner.bodies and any(k in keys for k in ("tf", "odometry", "wrenches")) else None
-    if clouds is not None:
-        out.update(clouds.build())
+    if "cloud" in keys:
+        out["cloud"] = convert.fluid_cloud(stamp, fid, pos, rho, vel, settings.cloud_decimation)
+    if "rigid" in keys:
+        centers = w.rigid_sphere_positions() if runner.bodies and hasattr(w, "rigid_sphere_positions") \
+            else np.zeros((0, 3), np.float32)
+        out["rigid"] = convert.rigid_cloud(stamp, fid, centers)
     if "poses" in keys:
         out["poses"] = convert.pose_array(stamp, fid, bpos, bquat) if runner.bodies \
             else convert.pose_array(stamp, fid, np.zeros((0, 3)), np.zeros((0, 4)))
@@ -295,23 +329,6 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
     if "clock" in keys:
         out["clock"] = convert.clock(stamp)
     return out
-
-
-def cloud_snapshot(runner: SimRunner, keys, settings: OutputSettings, record: bool = True) -> CloudSnapshot | None:
-    """Copies of the arrays behind ``cloud`` / ``rigid`` in ``keys`` (None if neither is due), checked for
-    NaN here (NonFiniteError), so a bad frame publishes nothing; the messages are built later, on any thread."""
-    if "cloud" not in keys and "rigid" not in keys:
-        return None
-    w = runner.world
-    pos = rho = vel = centers = None
-    if "cloud" in keys:  # copies: on the CPU device these are views of the solver's own arrays
-        pos, rho, vel = np.array(w.positions()), np.array(w.densities()), np.array(w.velocities())
-        convert.check_finite("fluid state", pos, rho, vel)
-    if "rigid" in keys:
-        centers = w.rigid_sphere_positions() if runner.bodies and hasattr(w, "rigid_sphere_positions") \
-            else np.zeros((0, 3), np.float32)
-        convert.check_finite("rigid spheres", centers)
-    return CloudSnapshot(runner.stamp_ns, runner.frame_id, pos, rho, vel, settings.cloud_decimation, centers, record)
 
 
 @dataclass
