@@ -19,9 +19,9 @@ def _state(n=37, seed=0):
 def test_fluid_cloud_layout_and_round_trip():
     pos, rho, vel = _state()
     msg = convert.fluid_cloud(1_500_000_001, "world", pos, rho, vel)
-    assert [f.name for f in msg.fields] == list(convert.FLUID_FIELDS)
+    assert [f.name for f in msg.fields] == [*convert.FLUID_FIELDS, "intensity"]
     assert all(f.datatype == PointField.FLOAT32 and f.count == 1 for f in msg.fields)
-    assert [f.offset for f in msg.fields] == [0, 4, 8, 12, 16]
+    assert [f.offset for f in msg.fields] == [0, 4, 8, 12, 16, 16]  # intensity = the speed bytes
     assert (msg.height, msg.width, msg.point_step, msg.row_step) == (1, 37, 20, 20 * 37)
     assert msg.is_dense and not msg.is_bigendian and msg.header.frame_id == "world"
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1, 500_000_001)
@@ -29,6 +29,7 @@ def test_fluid_cloud_layout_and_round_trip():
     np.testing.assert_array_equal(np.stack([back["x"], back["y"], back["z"]], 1), pos)
     np.testing.assert_array_equal(back["density"], rho)
     np.testing.assert_allclose(back["speed"], np.linalg.norm(vel.astype(np.float64), axis=1), rtol=1e-6)
+    np.testing.assert_array_equal(back["intensity"], back["speed"])
 
 
 def test_decimation_keeps_every_nth_particle():
@@ -42,7 +43,7 @@ def test_decimation_keeps_every_nth_particle():
 
 def test_empty_cloud_is_valid():
     msg = convert.fluid_cloud(0, "world", np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)))
-    assert msg.width == 0 and len(msg.data) == 0 and len(msg.fields) == 5
+    assert msg.width == 0 and len(msg.data) == 0 and len(msg.fields) == 6
     assert convert.cloud_xyz(msg).shape == (0, 3)
 
 

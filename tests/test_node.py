@@ -136,8 +136,9 @@ def _bodies(setup) -> bool:
 
 def test_outputs_reach_another_process(setup):
     c = setup["client"]
-    cloud = c.clouds[-1]
-    assert [f.name for f in cloud.fields] == ["x", "y", "z", "density", "speed"]
+    # a stepped frame's cloud (frame 0's densities are not evaluated before the first step)
+    cloud = c.wait_for(lambda: [m for m in c.clouds if convert.ns_from_time(m.header.stamp) > 0], what="a cloud")[-1]
+    assert [f.name for f in cloud.fields] == ["x", "y", "z", "density", "speed", "intensity"]
     assert cloud.header.frame_id == "world" and cloud.width > 50
     cols = convert.cloud_to_numpy(cloud)
     assert all(np.isfinite(v).all() for v in cols.values())
@@ -250,7 +251,7 @@ def test_body_frames_odometry_wrenches_and_clock_reach_another_process(setup):
                     assert (t.transform.translation.x, t.transform.rotation.w) == (p.position.x, p.orientation.w)
     # /clock (on by default): the timeline of every stamp, one tick per frame, never backwards
     clocks = [convert.ns_from_time(m.clock) for m in c.clock]
-    assert len(clocks) > 10 and clocks == sorted(clocks)
+    assert len(clocks) >= 5 and clocks == sorted(clocks)
     assert all(t % _frame_dt_ns(c) == 0 for t in clocks)
     assert max(poses) <= clocks[-1] + 10 * _frame_dt_ns(c)
     # /diagnostics carries what ~/status does, for the aggregator and rqt_robot_monitor

@@ -159,3 +159,51 @@ def test_an_input_bag_replayed_drives_a_running_node(running, tmp_path):
     frames = [int(results(t)[0]["frame"]) for t in ("replayed/5", "fluid", "world")]
     assert frames == sorted(frames) and frames[2] > frames[0]  # applied in recorded order, paced
     assert node.runner.body_count() == 0  # the reset removed the replayed body
+
+
+def test_status_keeps_its_wall_clock_rate_while_a_frame_is_slow(running):
+    node, client, ex, got, wait_for = running
+    wait_for(lambda: _sim(got), "a first status")
+    world = node.runner.world
+    real_step = world.step_frame
+    slow = {"left": 1}
+
+    def slow_step(*a, **k):  # one frame that takes 1 s of wall time (status period: 50 ms)
+        if slow["left"]:
+            slow["left"] -= 1
+            time.sleep(1.0)
+        return real_step(*a, **k)
+
+    world.step_frame = slow_step
+    wait_for(lambda: not slow["left"], "the slow frame to start")
+    n = len(got["status"])
+    wait_for(lambda: node._in_step_since is None and node.runner.frame_index > 0, "the slow frame to end")
+    during = [s.message for a in got["status"][n:] for s in a.status if s.name == "hetfluid: simulation"]
+    assert sum("in progress" in m for m in during) >= 3, during
+    del world.step_frame
+
+
+def test_the_cloud_queue_drops_the_oldest_cloud_and_never_blocks():
+    import threading
+
+    from hetfluid_ros.ros.cloud_publisher import CloudPublisher, CloudSnapshot
+
+    gate, emitted = threading.Event(), []
+
+    def emit(key, msg, record, stamp):
+        gate.wait(WAIT_S)  # a publisher that cannot keep up
+        emitted.append(stamp)
+
+    pub = CloudPublisher(emit, depth=2)
+    x = np.zeros((4, 3), np.float32)
+    snaps = [CloudSnapshot(k, "world", x, np.ones(4, np.float32), x, 1, None) for k in range(6)]
+    pub.submit(snaps[0])
+    deadline = time.monotonic() + WAIT_S
+    while not pub._busy and time.monotonic() < deadline:  # the worker holds snapshot 0
+        time.sleep(0.01)
+    for s in snaps[1:]:
+        pub.submit(s)  # returns at once although the worker is stuck
+    assert pub.dropped == 3  # 1, 2, 3 dropped: the queue keeps the newest two
+    gate.set()
+    pub.stop()
+    assert emitted == [0, 4, 5] and pub.published == 3 and pub.error is None

@@ -15,7 +15,7 @@ from std_msgs.msg import Empty
 from visualization_msgs.msg import Marker, MarkerArray
 
 from hetfluid_ros.cli import render as R
-from hetfluid_ros.io.png import read_png
+from hetfluid_ros.io.png import read_png, read_png_text
 from hetfluid_ros.cli.replay import compare_recordings, extract_inputs, resimulate
 from hetfluid_ros.io import convert, mcap_read
 from hetfluid_ros.io.mcap_log import McapRecorder
@@ -187,6 +187,10 @@ def test_render_png_and_gif(live, tmp_path):
     assert blue > 0.01  # fluid drawn
     orange = ((pixels[:, 0] > 150) & (pixels[:, 2] < 100)).mean()
     assert orange > 0.0005  # a body drawn at t=0.3 s (crate/1 as a cylinder, ball/2)
+    assert "dx = " in read_png_text(png)["Title"]  # the picture names its scene and resolution
+    labelled = tmp_path / "labelled.png"
+    assert R.render(live["mcap"], labelled, view="xz", width=200, at_time=0.3, labels=True) == 1
+    assert read_png(labelled).shape == img.shape and (read_png(labelled) != img).any()  # the names drawn
     assert R.render(live["mcap"], gif, view="iso", width=160, max_frames=5) == 5
     data = gif.read_bytes()
     assert data[:6] == b"GIF89a" and data[-1:] == b"\x3b"

@@ -5,6 +5,7 @@
   hetfluid-bench stress [--case NAME] [--quick] [--device D] [--json F] [--markdown F] [--list]
   hetfluid-bench pareto [--case NAME] [--quick | --size S] [--device D] [--json F] [--out DIR] [--max-wall S]
   hetfluid-bench pareto --from-json CPU.json [--from-json GPU.json] [--out DIR]
+  hetfluid-bench paper [--device D] [--frames F] [--reps R] [--config CF,RB] [--quick] [--out DIR]
 """
 
 from __future__ import annotations
@@ -69,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-wall", type=float, metavar="S", help="start no run after S seconds (the rest is listed)")
     r.add_argument("--from-json", action="append", metavar="F", help="no runs: draw saved results (--out DIR) and "
                    "print the error-budget table (a CPU and a GPU file: both costs)")
+    from . import paper
+
+    paper.build_parser(sub.add_parser("paper", help="the paper's Tables 1-3 (teapot_rain, cpu / gpu_all / "
+                                      "heterogeneous)", description=paper.__doc__,
+                                      formatter_class=argparse.RawDescriptionHelpFormatter))
     return p
 
 
@@ -135,6 +141,10 @@ def main(argv=None) -> int:
         from . import pareto
 
         return pareto.main_args(args, device)
+    if args.suite == "paper":
+        from . import paper
+
+        return paper.main_args(args)
     if args.suite == "validate":
         cases = _cases()
         try:

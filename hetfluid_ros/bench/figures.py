@@ -73,7 +73,8 @@ class Figure:
 
 
 def draw_matplotlib(spec: Figure, plt):
-    fig, ax = plt.subplots(figsize=(7.6, 5.0))
+    outside = len(spec.series) > 5  # a long legend goes right of the axes, off the data
+    fig, ax = plt.subplots(figsize=(10.5 if outside else 7.6, 5.0))
     for s in spec.series:
         if s.kind == "line":
             ax.plot(s.x, s.y, "-", color=s.color, lw=1.8, label=s.label, marker="." if len(s.x) < 12 else None)
@@ -90,16 +91,21 @@ def draw_matplotlib(spec: Figure, plt):
         from matplotlib.ticker import FuncFormatter
 
         short = FuncFormatter(lambda v, _: f"{v:.3g}")  # 0.052, not 5.2x10^-2
+        # minor ticks: only 2x and 5x each decade carry a number (all nine crowd a narrow axis)
+        sparse = FuncFormatter(lambda v, _: f"{v:.3g}" if f"{v:.1e}"[0] in "25" else "")
         ax.set_xscale("log")
         ax.set_yscale("log")
         for axis in (ax.xaxis, ax.yaxis):
             axis.set_major_formatter(short)
-            axis.set_minor_formatter(short)
+            axis.set_minor_formatter(sparse)
     ax.set_title(spec.title, fontsize=10)
     ax.set_xlabel(spec.xlabel)
     ax.set_ylabel(spec.ylabel)
     ax.grid(True, which="both", color="0.9", lw=0.6)
-    ax.legend(fontsize=7.5, loc="best", framealpha=0.9)
+    if outside:
+        ax.legend(fontsize=7.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.9)
+    else:
+        ax.legend(fontsize=7.5, loc="best", framealpha=0.9)
     if spec.note:
         fig.text(0.01, 0.005, spec.note, fontsize=6.5, color="0.35", va="bottom")
     fig.tight_layout(rect=(0, 0.03 if spec.note else 0, 1, 1))

@@ -52,6 +52,11 @@ class Sweep:
 
 
 # -- the cases, through their public functions ----------------------------------------------------
+def case_progress() -> bool:
+    """The cases' own frame-by-frame progress line, on a terminal only (a log keeps one line per run)."""
+    return sys.stderr.isatty()
+
+
 def _accepted(func, **kwargs) -> dict:
     params = inspect.signature(func).parameters
     return {k: v for k, v in kwargs.items() if k in params}
@@ -60,7 +65,7 @@ def _accepted(func, **kwargs) -> dict:
 def run_dam_break(device: str, overrides: dict, size: str) -> dict:
     from .validate import case_dam_break
 
-    return case_dam_break(device, quick=True, progress=False, overrides=overrides)
+    return case_dam_break(device, quick=True, progress=case_progress(), overrides=overrides)
 
 
 def run_hydrostatic(device: str, overrides: dict, size: str) -> dict:
@@ -68,7 +73,7 @@ def run_hydrostatic(device: str, overrides: dict, size: str) -> dict:
 
     overrides = dict(overrides)
     eos = overrides.pop("eos", "tait")  # run_column picks the Müller stiffness for the column
-    world, tank = run_column(device, True, eos, progress=False, overrides=overrides)
+    world, tank = run_column(device, True, eos, progress=case_progress(), overrides=overrides)
     figures = hydrostatic_figures(world, tank)
     figures.update(layer_pressure_error(world))
     return figures
@@ -132,7 +137,7 @@ def impact_module():
 
 def run_impact_pressure(device: str, overrides: dict, size: str) -> dict:
     case = impact_module().case_impact_pressure
-    r = case(**_accepted(case, device=device, quick=True, progress=False, overrides=overrides))
+    r = case(**_accepted(case, device=device, quick=True, progress=case_progress(), overrides=overrides))
     figures = {k: v for k, v in r.items() if not isinstance(v, (dict, list))}
     peaks = []
     for sensor, values in sorted(r.get("sensors", {}).items()):
@@ -205,7 +210,7 @@ def sweeps() -> dict:
             "layer pressure error vs exact hydrostatics, deep half [-]",
             {s: [(f"dx={0.1 / n:.4g} m", {"spacing": round(0.1 / n, 7)}) for n in v] for s, v in hyd.items()},
             {"quick": 0, "default": 1, "fine": 1}, fluid_factors(1.0, None),
-            note="eos=mueller uses the column's k = 100 m^2/s^2"),
+            note="eos=mueller takes the Müller stiffness of validate.run_column"),
         "floating_box": Sweep(
             "floating_box", run_floating_box, "draft_error", "draft error vs Archimedes s*H [-]",
             {s: [(f"dx={d:g} m", {"spacing": d}) for d in v] for s, v in flo.items()},
@@ -412,6 +417,7 @@ def figure(name: str, case: dict, machine: dict, size: str):
     from .figures import Figure
 
     key = cost_key(machine)
+    mark_front(case["runs"], key)  # saved results may carry a front on another cost
     runs = [r for r in case["runs"] if "error" in r]
     ladder = [r for r in runs if r["factor"] == "resolution"]
     where = f"{machine['device']} ({machine['device_name']})" if machine["kind"] == "gpu" else \

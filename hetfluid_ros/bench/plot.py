@@ -107,5 +107,18 @@ def draw_text(img: np.ndarray, text: str, u, v, scale: int = 2, color=(40, 40, 4
         img[iv[ok], iu[ok]] = color
 
 
+class BarPlot(LinePlot):
+    """Vertical bars from the x axis's lower end, one colour per :meth:`bars` call."""
+
+    def bars(self, x, heights, width, color=None):
+        color = color or PALETTE[len(self.series) % len(PALETTE)]
+        for xc, top in zip(x, heights):
+            u0, v0 = self._px(xc - 0.5 * width, self.y0)
+            u1, v1 = self._px(xc + 0.5 * width, max(self.y0, min(float(top), self.y1)))
+            mask = np.ones((max(1, int(round(v0 - v1))), max(1, int(round(u1 - u0)))), bool)
+            self._stamp(int(round(u0)), int(round(v1)), mask, color)
+        self.series.append(color)
+
+
 def _label(value: float) -> str:
     return f"{value:.2f}".rstrip("0").rstrip(".") if abs(value) < 100 else f"{value:.0f}"

@@ -259,7 +259,9 @@ def compare_recordings(a, b) -> dict:
     """Compare body poses and fluid clouds of two recordings stamp by stamp (exact equality)."""
     from ..io import convert
 
-    topics = json.loads(mcap_read.read_metadata(a)["hetfluid"]["topics"])
+    meta_a = mcap_read.read_metadata(a)
+    topics = json.loads(meta_a["hetfluid"]["topics"])
+    summary_a = meta_a.get("hetfluid.summary", {})
     out = {"equal": True, "compared": 0, "message": ""}
     for key in ("poses", "cloud"):
         topic = topics.get(key)
@@ -268,7 +270,12 @@ def compare_recordings(a, b) -> dict:
         msgs = [{convert.ns_from_time(m.message.header.stamp): m.message for m in mcap_read.iter_messages(p, [topic])}
                 for p in (a, b)]
         common = sorted(set(msgs[0]) & set(msgs[1]))
-        if len(common) != len(msgs[0]) or len(common) != len(msgs[1]):
+        # a live node drops clouds its cloud thread could not keep up with, and says how many
+        dropped = int(summary_a.get("clouds_dropped", 0)) if key == "cloud" else 0
+        missing = len(msgs[1]) - len(common)
+        if len(common) == len(msgs[0]) and 0 < missing <= dropped:
+            out["message"] += f"{topic}: {missing} clouds the live node dropped are not compared. "
+        elif len(common) != len(msgs[0]) or len(common) != len(msgs[1]):
             out["equal"] = False
             out["message"] += f"{topic}: {len(msgs[0])} vs {len(msgs[1])} messages ({len(common)} stamps common). "
         for stamp in common:
@@ -285,7 +292,8 @@ def compare_recordings(a, b) -> dict:
                 out["message"] += f"{topic}: differs at stamp {stamp} ns. "
                 break
     if out["equal"]:
-        out["message"] = f"identical: {out['compared']} pose and cloud messages compared bit for bit"
+        out["message"] = f"identical: {out['compared']} pose and cloud messages compared bit for bit" + \
+            (f" ({out['message'].strip()})" if out["message"] else "")
     return out
 
 

@@ -3,8 +3,11 @@
 Thin by design: physics lives in ``sim/``, request parsing in :mod:`.marker_parsing`, the frame
 boundary semantics and output building in :mod:`.runner`, recording in :mod:`.recording`.
 
-Threads: the executor (main thread) only queues requests and flips flags; the simulation thread
-applies queued requests at frame boundaries, steps, publishes and records. Service calls that
+Threads: the executor (main thread) only queues requests and flips flags, and publishes a status
+on the wall clock while a frame runs longer than the status period; the simulation thread applies
+queued requests at frame boundaries, steps, publishes poses, frames and status every frame and
+records them; the cloud thread (:mod:`.cloud_publisher`) builds, publishes and records the clouds
+from snapshots the simulation thread hands it through a bounded queue that drops old clouds. Service calls that
 change the simulation (~/reset, ~/step) wait for the simulation thread to apply them (bounded).
 Shutdown: SIGINT/SIGTERM set a flag; the main loop then stops the simulation thread, closes the
 MCAP recording (complete file) and exits 0.
@@ -25,6 +28,7 @@ from dataclasses import dataclass, field
 
 import rclpy
 import rclpy.exceptions
+from rclpy.clock import Clock as WallClock, ClockType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -44,13 +48,17 @@ from ..sim.device import resolve_device
 from ..sim.scenes import SceneError, load_scene
 from ..sim.world import SimulationDiverged
 from . import parameters as P
+from .cloud_publisher import CloudPublisher
 from .frames import frame_prefix
 from .recording import OUTPUT_TOPICS, REQUEST_TOPICS, SessionRecorder, scene_yaml_text
 from .runner import BODY_KEYS, FLUID_ADD, RESET, SET_STATE, SPAWN, OutputSettings, RateMeter, SimRunner, \
-    build_outputs, build_world, due_outputs, sim_status
+    build_outputs, build_world, cloud_snapshot, due_outputs, sim_status
 from .sim_services import serve_simulation_interfaces
 
 SERVICE_TIMEOUT_S = 60.0
+CLOUD_QUEUE_DEPTH = 2  # snapshots waiting for the cloud thread; a full queue drops the oldest
+STATUS_TICK_S = 0.1  # wall-clock check that ~/status keeps its rate while a frame takes long
+CLOUD_KEYS = ("cloud", "rigid")
 _MSG_TYPES = {"cloud": PointCloud2, "rigid": PointCloud2, "poses": PoseArray, "markers": MarkerArray,
               "tf": tf_message.TFMessage, "odometry": Odometry, "wrenches": WrenchStamped,
               "status": DiagnosticArray, "clock": Clock}
@@ -151,6 +159,17 @@ class HetfluidNode(Node):
                 qos={k: pub.qos_profile for k, pub in self._pubs.items()},  # as offered, overrides included
                 flush_interval_s=values["mcap.flush_interval_s"])
             self.get_logger().info(f"recording to {mcap_path}")
+
+        # clouds: built, published and recorded on their own thread (ros/cloud_publisher.py)
+        self._clouds = CloudPublisher(self._emit_cloud, CLOUD_QUEUE_DEPTH)
+        self._clouds_counted = 0
+
+        # ~/status on the wall clock even while one frame takes longer than a status period
+        self._status_lock = threading.Lock()
+        self._last_status = time.perf_counter()
+        self._last_rates: dict = {}
+        self._in_step_since: float | None = None
+        self.create_timer(STATUS_TICK_S, self._status_tick, clock=WallClock(clock_type=ClockType.STEADY_TIME))
 
         # simulation thread
         self._commands: queue.SimpleQueue[_Command] = queue.SimpleQueue()
@@ -295,7 +314,6 @@ class HetfluidNode(Node):
     def _run(self) -> None:
         runner = self.runner
         meter = RateMeter()
-        last_status = time.perf_counter()
         pace_wall, pace_sim = time.perf_counter(), runner.sim_time
         try:
             self._publish_outputs([*BODY_KEYS, "cloud"] + (["clock"] if self.settings.publish_clock else []))
@@ -307,9 +325,8 @@ class HetfluidNode(Node):
                 if paused and step_cmd is None:
                     if applied:  # show the change now; not recorded (a recording has one output set per frame)
                         self._publish_outputs([*BODY_KEYS, "cloud"], record=False)
-                    if time.perf_counter() - last_status >= self.status_period:
-                        self._publish_status(meter.take(), "paused")
-                        last_status = time.perf_counter()
+                    if self._status_due():
+                        self._publish_status(self._rates(meter), "paused")
                     self._wake.wait(0.05)
                     self._wake.clear()
                     pace_wall, pace_sim = time.perf_counter(), runner.sim_time
@@ -317,28 +334,29 @@ class HetfluidNode(Node):
                 if self.error is not None:  # diverged or failed: keep reporting, wait for ~/reset
                     if step_cmd:
                         self._finish_steps(step_cmd, False, f"stopped, call ~/reset first: {self.error}")
-                    if time.perf_counter() - last_status >= self.status_period:
-                        self._publish_status(meter.take(), "stopped; waiting for ~/reset", level="error")
-                        last_status = time.perf_counter()
+                    if self._status_due():
+                        self._publish_status(self._rates(meter), "stopped; waiting for ~/reset", level="error")
                     self._wake.wait(0.05)
                     self._wake.clear()
                     continue
                 try:
+                    self._in_step_since = time.perf_counter()
                     stats = runner.step()
                 except Exception as exc:  # diverged, or a failure inside the step: stop stepping, keep serving
                     self.error = f"diverged: {exc}" if isinstance(exc, SimulationDiverged) \
                         else f"step failed: {type(exc).__name__}: {exc}"
                     self.get_logger().error(f"simulation {self.error}; waiting for ~/reset")
-                    self._publish_status(meter.take(), self.error, level="error")
+                    self._publish_status(self._rates(meter), self.error, level="error")
                     if step_cmd:
                         self._finish_steps(step_cmd, False, self.error)
                     continue
+                finally:
+                    self._in_step_since = None
                 if stats.retries:
                     self.get_logger().warning(f"frame {runner.frame_index}: unstable step, retried {stats.retries}x "
                                               f"with a smaller dt (now {stats.dt:.2e} s)")
                 meter.add(stats, runner.frame_dt)
                 due = due_outputs(self.settings, runner.frame_index, runner.frame_dt)
-                meter.clouds += "cloud" in due
                 self._publish_outputs(due)
                 if step_cmd:
                     step_cmd.taken += 1
@@ -348,12 +366,10 @@ class HetfluidNode(Node):
                         self._finish_steps(step_cmd, True, f"stepped {step_cmd.count} frame"
                                            f"{'s' if step_cmd.count != 1 else ''} to frame {runner.frame_index} "
                                            f"(t={runner.sim_time:.4f} s, {stats.substeps} substeps in the last)")
-                now = time.perf_counter()
-                if now - last_status >= self.status_period:
-                    self._publish_status(meter.take(), "running")
-                    last_status = now
+                if self._status_due():
+                    self._publish_status(self._rates(meter), "running")
                 if self.duration > 0 and runner.sim_time >= self.duration - 1e-9:
-                    self._publish_status(meter.take(), f"duration {self.duration:g} s reached")
+                    self._publish_status(self._rates(meter), f"duration {self.duration:g} s reached")
                     self.finished.set()
                     break
                 pace_wall, pace_sim = self._pace(pace_wall, pace_sim)
@@ -416,21 +432,52 @@ class HetfluidNode(Node):
                 cmd.done.set()
 
     def _publish_outputs(self, keys, record: bool = True) -> None:
+        """Publish (and record) the outputs due; the clouds go to the cloud thread as a snapshot."""
         if not keys:
             return
-        try:
-            msgs = build_outputs(self.runner, keys, self.settings)
+        try:  # everything is checked before anything goes out: a non-finite frame publishes nothing
+            clouds = cloud_snapshot(self.runner, keys, self.settings, record)
+            msgs = build_outputs(self.runner, [k for k in keys if k not in CLOUD_KEYS], self.settings)
         except convert.NonFiniteError as exc:
             self._publish_status({}, f"frame {self.runner.frame_index} not published: {exc}", level="error")
             return
-        for key in ("clock", "tf", "cloud", "rigid", "poses", "markers", "odometry", "wrenches"):
+        for key in ("clock", "tf", "poses", "markers", "odometry", "wrenches"):
             if key in msgs:
                 self._emit(key, msgs[key], record)
+        if clouds is not None:
+            self._clouds.submit(clouds)
+
+    def _emit_cloud(self, key, msg, record: bool, stamp_ns: int) -> None:
+        """Cloud thread: publish and record one built cloud (the frame's stamp, not the runner's by now)."""
+        self._pubs[key].publish(msg)
+        if record and self.recorder is not None:
+            self.recorder.output(key, msg, stamp_ns)
+
+    def _rates(self, meter: RateMeter) -> dict:
+        """The rates since the last status; clouds counted as the cloud thread published them."""
+        published = self._clouds.published
+        meter.clouds, self._clouds_counted = published - self._clouds_counted, published
+        self._last_rates = meter.take()
+        return self._last_rates
+
+    def _status_due(self) -> bool:
+        return time.perf_counter() - self._last_status >= self.status_period
+
+    def _status_tick(self) -> None:
+        """Executor thread: while one frame takes longer than the status period, say so on time."""
+        since = self._in_step_since
+        if since is None or not self._status_due():
+            return
+        self._publish_status(self._last_rates, f"running; frame {self.runner.frame_index + 1} in progress for "
+                                               f"{time.perf_counter() - since:.1f} s")
 
     def _publish_status(self, rates: dict, message: str, level: str | None = None) -> None:
         if level is None:
             level = "error" if self.error else "ok"
-        extra = {"paused": self.paused, "real_time_factor_target": self.real_time_factor}
+        extra = {"paused": self.paused, "real_time_factor_target": self.real_time_factor,
+                 "clouds_dropped": self._clouds.dropped}
+        if self._clouds.error:
+            extra["cloud_error"] = self._clouds.error
         if self.error:
             extra["error"] = self.error
             message = f"{message}; error: {self.error}" if self.error not in message else message
@@ -438,7 +485,9 @@ class HetfluidNode(Node):
         if self.scene.warnings:  # repeated, so that a late subscriber sees them too
             statuses.append(convert.diagnostic_status("hetfluid: scene", "warn", "; ".join(self.scene.warnings),
                                                       {"warnings": len(self.scene.warnings)}))
-        self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, statuses))
+        with self._status_lock:
+            self._last_status = time.perf_counter()
+            self._emit("status", convert.diagnostic_array(self.runner.stamp_ns, statuses))
 
     def _emit(self, key, msg, record: bool = True) -> None:
         """Publish (each of a list: odometry, wrenches) and record; /tf without tf2_msgs is recorded only."""
@@ -458,10 +507,11 @@ class HetfluidNode(Node):
         self._wake.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join()
+        self._clouds.stop()  # the queued clouds reach the recording before it closes
         if self.recorder is not None:
             self.recorder.close({"frames": self.runner.frame_index, "sim_time_s": self.runner.sim_time,
                                  "requests_recorded": self.recorder.requests_recorded,
-                                 "error": self.error or ""})
+                                 "clouds_dropped": self._clouds.dropped, "error": self.error or ""})
             self.get_logger().info(f"recording complete: {self.recorder.path}")
 
 

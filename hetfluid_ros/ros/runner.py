@@ -29,6 +29,7 @@ from ..sim.rigid.bodies import quat_to_matrix_np
 from ..sim.scenes import Scene, containment
 from ..sim.world import FrameStats, World
 from . import frames
+from .cloud_publisher import CloudSnapshot
 from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_entity_state, parse_fluid_marker, \
     parse_spawn_marker
 from .recording import FLUID_ADD, RESET, SET_STATE, SPAWN
@@ -299,20 +300,14 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
     w, stamp, fid = runner.world, runner.stamp_ns, runner.frame_id
     out = {}
     keys = list(keys)
-    if "cloud" in keys:
-        pos, rho, vel = w.positions(), w.densities(), w.velocities()
-        convert.check_finite("fluid state", pos, rho, vel)
+    clouds = cloud_snapshot(runner, keys, settings)
     if any(k in keys for k in ("poses", "markers", "rigid")) and runner.bodies:
         names, bpos, bquat = w.body_poses()
         convert.check_finite("body poses", bpos, bquat)
     states = frames.body_states(w, runner.body_frame_prefix) \
         if runner.bodies and any(k in keys for k in ("tf", "odometry", "wrenches")) else None
-    if "cloud" in keys:
-        out["cloud"] = convert.fluid_cloud(stamp, fid, pos, rho, vel, settings.cloud_decimation)
-    if "rigid" in keys:
-        centers = w.rigid_sphere_positions() if runner.bodies and hasattr(w, "rigid_sphere_positions") \
-            else np.zeros((0, 3), np.float32)
-        out["rigid"] = convert.rigid_cloud(stamp, fid, centers)
+    if clouds is not None:
+        out.update(clouds.build())
     if "poses" in keys:
         out["poses"] = convert.pose_array(stamp, fid, bpos, bquat) if runner.bodies \
             else convert.pose_array(stamp, fid, np.zeros((0, 3)), np.zeros((0, 4)))
@@ -329,6 +324,23 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
     if "clock" in keys:
         out["clock"] = convert.clock(stamp)
     return out
+
+
+def cloud_snapshot(runner: SimRunner, keys, settings: OutputSettings, record: bool = True) -> CloudSnapshot | None:
+    """Copies of the arrays behind ``cloud`` / ``rigid`` in ``keys`` (None if neither is due), checked for
+    NaN here (NonFiniteError), so a bad frame publishes nothing; the messages are built later, on any thread."""
+    if "cloud" not in keys and "rigid" not in keys:
+        return None
+    w = runner.world
+    pos = rho = vel = centers = None
+    if "cloud" in keys:  # copies: on the CPU device these are views of the solver's own arrays
+        pos, rho, vel = np.array(w.positions()), np.array(w.densities()), np.array(w.velocities())
+        convert.check_finite("fluid state", pos, rho, vel)
+    if "rigid" in keys:
+        centers = w.rigid_sphere_positions() if runner.bodies and hasattr(w, "rigid_sphere_positions") \
+            else np.zeros((0, 3), np.float32)
+        convert.check_finite("rigid spheres", centers)
+    return CloudSnapshot(runner.stamp_ns, runner.frame_id, pos, rho, vel, settings.cloud_decimation, centers, record)
 
 
 @dataclass

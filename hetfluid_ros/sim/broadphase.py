@@ -510,6 +510,7 @@ class BroadPhase:
         self.threads = int(threads)
         self.margin = _non_negative(margin, "margin")
         self._pool = ThreadPoolExecutor(self.threads, "broadphase") if self.threads > 1 else None
+        self._statics = None  # (lo, hi, _StaticIndex) of the last static boxes
 
     def close(self) -> None:
         if self._pool is not None:
@@ -537,7 +538,7 @@ class BroadPhase:
         body_lo, body_hi = _as_boxes(body_lo, body_hi, "body_lo", "body_hi")
         if static_lo is None and static_hi is None:
             static_lo = static_hi = np.empty((0, 3))
-        static_lo, static_hi = _as_boxes(static_lo, static_hi, "static_lo", "static_hi")
+        statics = self._static_index(static_lo, static_hi)
         n = body_lo.shape[1]
         sphere_counts = _as_per_body(sphere_counts, n, "sphere_counts", np.int64)
         if np.any(sphere_counts < 0):
@@ -547,12 +548,22 @@ class BroadPhase:
             raise ValueError(f"fluid must be a FluidOccupancy or None, got {type(fluid).__name__}")
         body_lo, body_hi = body_lo - self.margin, body_hi + self.margin
 
-        in_fluid, on_static = self._per_body_tests(body_lo, body_hi, fluid, _StaticIndex(static_lo, static_hi))
+        in_fluid, on_static = self._per_body_tests(body_lo, body_hi, fluid, statics)
         pairs = _find_pairs(body_lo, body_hi, self._map_chunks)
         pairs = pairs[awake[pairs[:, 0]] | awake[pairs[:, 1]]]
         flags = (in_fluid * FLAG_FLUID) | (_touched(pairs.ravel(), n) * FLAG_BODY) \
             | ((on_static & awake) * FLAG_STATIC)
         return self._compact(flags.astype(np.uint8), sphere_counts, pairs, t0)
+
+    def _static_index(self, static_lo, static_hi) -> _StaticIndex:
+        """The index of the static boxes, rebuilt only when they differ from the last call's
+        (the static scene rarely changes; comparing is far cheaper than indexing)."""
+        lo, hi = _as_boxes(static_lo, static_hi, "static_lo", "static_hi")
+        cached = self._statics
+        if cached is None or cached[0].shape != lo.shape or not (np.array_equal(cached[0], lo)
+                                                                  and np.array_equal(cached[1], hi)):
+            self._statics = cached = (lo, hi, _StaticIndex(lo, hi))
+        return cached[2]
 
     def _per_body_tests(self, lo, hi, fluid, statics) -> tuple[np.ndarray, np.ndarray]:
         """Fluid and static contact per body, split over body chunks: two (n,) bool."""

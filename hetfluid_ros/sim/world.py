@@ -246,55 +246,81 @@ class World:
 
         Without bodies: equal substeps of the fluid's stable dt. With bodies the frame is split
         into broad-phase windows (``broad_phase_interval``, default one fluid step): each window
-        runs the CPU broad phase, launches its substeps (dt also bounded by the contact limit of
-        the bodies flagged in contact), integrates the free bodies on the CPU meanwhile, and
-        copies the active bodies back.
+        runs the CPU broad phase, launches its fluid steps, integrates the free bodies on the
+        CPU meanwhile, and copies the active bodies back. Multi-rate: when bodies flagged in
+        contact need a shorter step (the DEM contact limit), only the rigid and contact kernels
+        sub-cycle at it; the fluid passes run once per fluid step, and the fluid's push on the
+        bodies (evaluated with the fluid) is held over that step's contact substeps. A substep
+        is one contact substep (equal to a fluid step when no body touches anything). With the
+        'dem' coupling the fluid runs at the contact step (its springs act inside the contact kernel).
         """
         rigid, cfg = self.rigid, self.model.config
         dt_fluid = self.stable_dt()
         if rigid.arrays.n == 0:
             substeps = max(1, math.ceil(frame_dt / dt_fluid - 1e-9))
             rigid.begin_frame(frame_dt, None, self._last_speed)
-            done = self._run_substeps(substeps, frame_dt / substeps, check)
-            return done, frame_dt / substeps, 0, dict(rigid.info, broad_phases=0)
+            done = self._run_steps(substeps, frame_dt / substeps, 1, check)
+            return done, frame_dt / substeps, 0, dict(rigid.info, broad_phases=0, fluid_steps=done)
         # windows follow the *uncut* fluid step: after a dt cut the substeps multiply, not the broad phases
         interval = cfg.broad_phase_interval or dt_fluid / self.dt_scale
         windows = max(1, math.ceil(frame_dt / interval - 1e-9))
         window = frame_dt / windows
-        total, dt_min, active_sum, bp_ms = 0, math.inf, 0, 0.0
+        # 'dem' coupling evaluates the fluid-sphere springs inside the contact kernel, on both
+        # sides: they must run at one rate, or their impulses stop being equal and opposite
+        multi_rate = cfg.coupling != "dem" or not self.state.count
+        total, fluid_total, dt_min, active_sum, bp_ms = 0, 0, math.inf, 0, 0.0
         for _ in range(windows):
             fluid_x = self.state.x.numpy() if self.state.count else None
             contact_dt = rigid.begin_frame(window, fluid_x, self._last_speed)
-            substeps = max(1, math.ceil(window / min(dt_fluid, contact_dt * self.dt_scale) - 1e-9))
-            dt = window / substeps
-            if self._run_substeps(substeps, dt, check) < substeps:
-                return total + substeps, min(dt_min, dt), 0, dict(rigid.info)
+            if multi_rate:
+                fluid_steps = max(1, math.ceil(window / dt_fluid - 1e-9))
+                rigid_steps = max(1, math.ceil(window / fluid_steps / (contact_dt * self.dt_scale) - 1e-9))
+            else:
+                fluid_steps = max(1, math.ceil(window / min(dt_fluid, contact_dt * self.dt_scale) - 1e-9))
+                rigid_steps = 1
+            dt_step = window / fluid_steps
+            substeps, dt = fluid_steps * rigid_steps, dt_step / rigid_steps
+            done = self._run_steps(fluid_steps, dt_step, rigid_steps, check)
+            if done < substeps:
+                return total + done, min(dt_min, dt), 0, dict(rigid.info)
             rigid.integrate_free(substeps, dt)  # CPU work while the GPU runs the queued substeps
             bad_bodies = rigid.finish_frame(window)
             total += substeps
+            fluid_total += fluid_steps
             dt_min = min(dt_min, dt)
             active_sum += rigid.info["active_bodies"] * substeps
             bp_ms += rigid.info["broad_phase_ms"]
             if bad_bodies:
                 return total, dt_min, bad_bodies, dict(rigid.info)
-        info = dict(rigid.info, active_bodies=active_sum / total, broad_phase_ms=bp_ms, broad_phases=windows)
+        info = dict(rigid.info, active_bodies=active_sum / total, broad_phase_ms=bp_ms, broad_phases=windows,
+                    fluid_steps=fluid_total)
         return total, dt_min, 0, info
 
-    def _run_substeps(self, substeps: int, dt: float, check: bool) -> int:
-        """Run substeps of dt; with ``check``, stop early once a particle diverged. Returns how many ran."""
-        for k in range(substeps):
-            self._substep(dt)
-            if check and (k + 1) % self.retry_check_every == 0 and self.solver.bad_count.numpy()[0]:
-                return k + 1
-        return substeps
+    def _run_steps(self, fluid_steps: int, dt: float, rigid_steps: int, check: bool) -> int:
+        """Run fluid steps of dt, each with ``rigid_steps`` contact substeps of dt / rigid_steps;
+        with ``check``, stop early once a particle diverged. Returns how many substeps ran."""
+        checked = 0
+        for k in range(fluid_steps):
+            self._fluid_step(dt, rigid_steps)
+            done = (k + 1) * rigid_steps
+            if check and done - checked >= self.retry_check_every:
+                checked = done
+                if self.solver.bad_count.numpy()[0]:
+                    return done
+        return fluid_steps * rigid_steps
 
-    def _substep(self, dt: float) -> None:
+    def _fluid_step(self, dt: float, rigid_steps: int) -> None:
+        """One fluid pass of dt; the rigid and contact kernels sub-cycle ``rigid_steps`` times in it."""
         rigid = self.rigid
         rigid.pre_fluid(dt)
         if self.state.count:
             self.solver.dt = dt  # DFSPH solves inside evaluate; WCSPH ignores it
             self.solver.evaluate(self.state, hooks=rigid)
-        rigid.post_fluid(self.solver, self.state, dt)
+        dt_contact = dt / rigid_steps
+        for k in range(rigid_steps):
+            if k:
+                rigid.advance_points()
+            rigid.post_fluid(self.solver, self.state, dt_contact)
         self.solver.integrate(self.state, dt)
 
     def _sync_boundary(self) -> None:
@@ -424,7 +450,8 @@ class World:
     def last_frame_info(self) -> dict:
         """Diagnostics of the last frame: active_bodies (per substep; the broad phase runs once a
         frame, so every substep of a frame has the same count), cpu_bodies, sleeping_bodies,
-        broad_phase_ms, active_spheres, active_samples, contact_dt [s], dt [s], substeps,
+        flagged_bodies (touching the fluid, a body or static geometry in the last window, in
+        either broad-phase mode), broad_phase_ms, active_spheres, active_samples, contact_dt [s], dt [s], substeps,
         retries, wall_ms, broad_phase (mode), bodies."""
         return dict(self._frame_info)
 

@@ -127,12 +127,15 @@ class RigidSolver:
         self._reset_friction_history(0)
         self._cpu_bad = 0
         self.dt = 1.0
+        self._sample_forces_due = True
+        self._uploaded = None  # (arrays, active ids) whose layout is on the device
         self.carve_pending: list = []  # bodies added since the last frame: fluid inside them is removed
         self._active = np.zeros(0, np.int64)
         self._free = np.zeros(0, np.int64)
         self._flags = np.zeros(0, np.uint8)
         self.sphere_total = self.sample_total = 0
-        self.info = {"active_bodies": 0, "cpu_bodies": 0, "sleeping_bodies": 0, "broad_phase_ms": 0.0,
+        self.info = {"active_bodies": 0, "cpu_bodies": 0, "sleeping_bodies": 0, "flagged_bodies": 0,
+                     "broad_phase_ms": 0.0,
                      "active_spheres": 0, "active_samples": 0, "contact_dt": math.inf}
 
     # -- registry -------------------------------------------------------------------------------
@@ -387,7 +390,8 @@ class RigidSolver:
         n, cfg = a.n, self.config
         if n == 0:
             self._set_active(np.zeros(0, np.int64), np.zeros(0, np.int64))
-            self.info.update(active_bodies=0, cpu_bodies=0, sleeping_bodies=0, broad_phase_ms=0.0,
+            self.info.update(active_bodies=0, cpu_bodies=0, sleeping_bodies=0, flagged_bodies=0,
+                             broad_phase_ms=0.0,
                              active_spheres=0, active_samples=0, contact_dt=math.inf)
             return math.inf
         t0 = time.perf_counter()
@@ -422,6 +426,7 @@ class RigidSolver:
         bp_ms = 1e3 * (time.perf_counter() - t0)
         self._set_active(active, free)
         self.info.update(active_bodies=len(active), cpu_bodies=len(free), sleeping_bodies=int(a.asleep.sum()),
+                         flagged_bodies=int(np.count_nonzero(flags)),
                          broad_phase_ms=bp_ms, active_spheres=self.sphere_total,
                          active_samples=self.sample_total, contact_dt=contact_dt)
         return contact_dt
@@ -471,11 +476,33 @@ class RigidSolver:
         return min(math.pi / omega_d / cfg.contact_steps, travel)
 
     def _set_active(self, active: np.ndarray, free: np.ndarray) -> None:
-        """Upload the compacted active bodies, their spheres and samples."""
+        """Upload the compacted active bodies, their spheres and samples.
+
+        The per-body properties and the sphere/sample layout depend only on which bodies are
+        active: they are uploaded again only when that set (or the packed arrays) changed since
+        the last window. The state (pose, velocities) and the per-window stiffness and
+        separating flags are uploaded every window."""
         a, buf = self.arrays, self.buffers
         self._active, self._free = active, free
         k = len(active)
         self.body_count = k
+        last = self._uploaded
+        if last is None or last[0] is not a or not np.array_equal(last[1], active):
+            self._upload_layout(active)
+            self._uploaded = (a, active.copy())
+        self.bx = buf.put("bx", a.x[active], wp.vec3d)
+        self.bq = buf.put("bq", a.q[active], wp.quatd)
+        self.bv = buf.put("bv", a.v[active], wp.vec3d)
+        self.bw = buf.put("bw", a.w[active], wp.vec3d)
+        self.b_stiffness = buf.put("b_stiffness", a.stiffness[active].astype(np.float32), float)
+        self.any_separating = bool(a.separating[active].any())
+        self.b_separating = buf.put("b_separating", a.separating[active].astype(np.int32), int)
+        self.hydro.begin_window(buf, k)
+
+    def _upload_layout(self, active: np.ndarray) -> None:
+        """Per-body properties, sphere and sample layout of the active bodies, and work buffers."""
+        a, buf = self.arrays, self.buffers
+        k = len(active)
         s_count = a.sphere_count[active]
         s_idx = _ranges(a.sphere_start[active], s_count)
         use_samples = self.config.coupling == "boundary"
@@ -483,10 +510,6 @@ class RigidSolver:
         b_idx = _ranges(a.sample_start[active], b_count)
         self.sphere_total, self.sample_total = len(s_idx), len(b_idx)
         i32 = np.int32
-        self.bx = buf.put("bx", a.x[active], wp.vec3d)
-        self.bq = buf.put("bq", a.q[active], wp.quatd)
-        self.bv = buf.put("bv", a.v[active], wp.vec3d)
-        self.bw = buf.put("bw", a.w[active], wp.vec3d)
         self.b_inv_mass = buf.put("b_inv_mass", a.inv_mass[active], wp.float64)
         self.b_inertia = buf.put("b_inertia", a.inertia[active], wp.mat33d)
         self.b_inv_inertia = buf.put("b_inv_inertia", a.inv_inertia[active], wp.mat33d)
@@ -494,11 +517,8 @@ class RigidSolver:
         self.b_sphere_mass = buf.put("b_sphere_mass", a.sphere_mass[active].astype(np.float32), float)
         self.b_restitution = buf.put("b_restitution", a.restitution[active].astype(np.float32), float)
         self.b_friction = buf.put("b_friction", a.friction[active].astype(np.float32), float)
-        self.b_stiffness = buf.put("b_stiffness", a.stiffness[active].astype(np.float32), float)
         self.b_point_mass = buf.put("b_point_mass", a.point_mass[active].astype(np.float32), float)
         self.b_mass = buf.put("b_mass", a.mass[active].astype(np.float32), float)
-        self.any_separating = bool(a.separating[active].any())
-        self.b_separating = buf.put("b_separating", a.separating[active].astype(i32), int)
         self.b_overlap_pairs = buf.get("b_overlap_pairs", k, int)
         self.b_spin_cap = buf.put("b_spin_cap", self.config.max_separation_speed / a.bound_radius[active], wp.float64)
         self.bv_start, self.bw_start = buf.get("bv_start", k, wp.vec3d), buf.get("bw_start", k, wp.vec3d)
@@ -529,23 +549,27 @@ class RigidSolver:
         self.p_force = buf.get("p_force", B, wp.vec3d)
         self.p_psi = buf.put("p_psi", (self.model.rest_density * a.sample_psi[b_idx]).astype(np.float32), float)
         self.rigid_reach = float(a.radius[active].max(initial=0.0))
-        self.hydro.begin_window(buf, k)
 
     # -- per substep (GPU) ----------------------------------------------------------------------
     def pre_fluid(self, dt: float) -> None:
-        """World positions of the active spheres and samples; rebuild their hash tables."""
+        """World positions of the active spheres and samples; rebuild their hash tables (once per fluid step)."""
         d = self.device
         self.dt = dt
-        if self.sphere_total:
-            wp.launch(update_points, self.sphere_total, [self.bx, self.bq, self.bv, self.bw, self.s_body,
-                                                         self.s_local, self.sx, self.sv, self.sw, self.s_lever],
-                      device=d)
-            self.rigid_hash.build(self.sx)
+        self.advance_points()
         if self.sample_total:
             wp.launch(update_points, self.sample_total, [self.bx, self.bq, self.bv, self.bw, self.p_body,
                                                          self.p_local, self.px, self.pv, self.pw, self.p_lever],
                       device=d)
             self.sample_hash.build(self.px)
+        self._sample_forces_due = True
+
+    def advance_points(self) -> None:
+        """World positions of the active spheres and their hash table, for the next contact substep."""
+        if self.sphere_total:
+            wp.launch(update_points, self.sphere_total, [self.bx, self.bq, self.bv, self.bw, self.s_body,
+                                                         self.s_local, self.sx, self.sv, self.sw, self.s_lever],
+                      device=self.device)
+            self.rigid_hash.build(self.sx)
 
     def fluid_density(self, fluid, state) -> None:
         """Hook of FluidSolver.evaluate: moving samples in the fluid density."""
@@ -571,7 +595,9 @@ class RigidSolver:
                        1.0 / self.dt, state.a], device=self.device)
 
     def post_fluid(self, fluid, state, dt: float) -> None:
-        """Contact and coupling forces, per-body reduction, integration of the active bodies."""
+        """One contact substep of dt: contact and coupling forces, per-body reduction, integration of
+        the active bodies. The fluid's force on the moving samples is computed at the first substep
+        after :meth:`pre_fluid` and held over the fluid step's other contact substeps."""
         if self.body_count == 0:
             return
         m, cfg, d = self.model, self.config, self.device
@@ -605,13 +631,14 @@ class RigidSolver:
             self.contact_step += 1
             if dem_fluid:
                 self.hydro.add_spheres(self, fluid, state, dt)
-        if self.sample_total:
+        if self.sample_total and self._sample_forces_due:  # the fluid's push: once per fluid step, then held
+            self._sample_forces_due = False
             if has_fluid:
                 wp.launch(compute_sample_forces, self.sample_total,
                           [fluid.fluid_hash.id, state.x, state.v, state.rho, state.p, self.px, self.pv, self.p_psi,
                            m.particle_mass, cfg.viscosity, m.h, m.gradient_correction, fluid.contact_range,
                            fluid.contact_k, fluid.contact_c, self.p_force], device=d)
-                self.hydro.add_samples(self, dt)
+                self.hydro.add_samples(self, self.dt)  # held over the fluid step: its impulse is F dt_fluid
             else:
                 self.p_force.zero_()
         wp.launch(reduce_wrench, self.body_count,
