@@ -68,6 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", help="write the results here (default: DIR/pareto_cpu|gpu.json with --out)")
     r.add_argument("--out", metavar="DIR", help="write one PNG per case here (error against cost, log-log)")
     r.add_argument("--max-wall", type=float, metavar="S", help="start no run after S seconds (the rest is listed)")
+    r.add_argument("--update", action="store_true", help="rerun only the named cases in an existing --json "
+                   "file (same size and device), keeping the others")
     r.add_argument("--from-json", action="append", metavar="F", help="no runs: draw saved results (--out DIR) and "
                    "print the error-budget table (a CPU and a GPU file: both costs)")
     from . import paper

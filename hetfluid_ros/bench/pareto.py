@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import json
 import math
 import os
 import platform
@@ -139,12 +140,8 @@ def run_impact_pressure(device: str, overrides: dict, size: str) -> dict:
     case = impact_module().case_impact_pressure
     r = case(**_accepted(case, device=device, quick=True, progress=case_progress(), overrides=overrides))
     figures = {k: v for k, v in r.items() if not isinstance(v, (dict, list))}
-    peaks = []
-    for sensor, values in sorted(r.get("sensors", {}).items()):
+    for sensor, values in sorted(r.get("sensors", {}).items()):  # P1_peak_error, ...
         figures.update({f"{sensor}_{k}": v for k, v in values.items() if isinstance(v, (int, float))})
-        if "peak_error" in values:
-            peaks.append(abs(float(values["peak_error"])))
-    figures["peak_error_mean"] = float(np.mean(peaks)) if peaks else float("nan")
     return figures
 
 
@@ -184,16 +181,6 @@ def fluid_factors(viscosity: float, fluid_height: float | None) -> list:
             + density_diffusion_factors())
 
 
-def _scene_viscosity(module) -> float:
-    """The viscosity of a case's own scene (``SCENE`` in its module, if it names one), else 0.5 Pa s."""
-    from ..sim.scenes import SceneError, load_scene
-
-    try:
-        return float(load_scene(getattr(module, "SCENE")).config.viscosity)
-    except (AttributeError, SceneError, OSError, ValueError):
-        return 0.5
-
-
 def sweeps() -> dict:
     a = 0.146  # Koshizuka & Oka column width: spacings a/n with n a multiple of 3 fill the slab exactly
     dam = {"quick": [9, 12], "default": [9, 12, 15, 18], "fine": [12, 18, 24, 36]}
@@ -225,12 +212,12 @@ def sweeps() -> dict:
     }
     impact = impact_module()
     if impact is not None:  # spacings H/n of the water column height H
-        fractions = {"quick": [10, 15], "default": [10, 15, 20, 30], "fine": [15, 30, 45, 60]}
+        fractions = {"quick": [10, 15], "default": [10, 12, 15, 20], "fine": [15, 30, 45, 60]}
         out["impact_pressure"] = Sweep(
-            "impact_pressure", run_impact_pressure, "peak_error_mean",
-            "first impact-peak pressure error vs Lobovsky 2014, mean over the sensors [-]",
+            "impact_pressure", run_impact_pressure, "max_peak_error",
+            "first impact-peak pressure error vs Lobovsky 2014, worst of P1/P3/P4 [-]",
             {s: [(f"dx=H/{n}", {"spacing": round(impact.H / n, 7)}) for n in v] for s, v in fractions.items()},
-            {"quick": 0, "default": 1, "fine": 1}, fluid_factors(_scene_viscosity(impact), None))
+            {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, impact.H))
     return out
 
 
@@ -305,12 +292,13 @@ def plan(sweep: Sweep, size: str) -> list[dict]:
 
 def pareto_front(points: list[tuple[float, float]]) -> list[int]:
     """Indices of the (cost, error) points that no other point beats on both: sorted by cost,
-    each one more accurate than every cheaper one (non-finite points never count)."""
+    each one more accurate than every cheaper one (non-finite points never count; an error equal
+    to a cheaper run's within rounding, 1e-9 relative, is no improvement)."""
     order = sorted((i for i, (c, e) in enumerate(points) if math.isfinite(c) and math.isfinite(e)),
                    key=lambda i: (points[i][0], points[i][1]))
     front, best = [], math.inf
     for i in order:
-        if points[i][1] < best:
+        if points[i][1] < best * (1.0 - 1e-9):
             front.append(i)
             best = points[i][1]
     return front
@@ -362,7 +350,8 @@ def run(names, device: str, size: str = "default", max_wall: float | None = None
             continue
         sweep = table[name]
         result["cases"][name] = {"error_figure": sweep.error, "error_label": sweep.error_label,
-                                 "centre": sweep.levels[size][sweep.centre[size]][0], "note": sweep.note, "runs": []}
+                                 "centre": sweep.levels[size][sweep.centre[size]][0], "note": sweep.note,
+                                 "measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "runs": []}
         todo += [(name, r) for r in plan(sweep, size)]
     # every case's ladder first, then the factors: a --max-wall cut leaves each case its front
     todo.sort(key=lambda item: item[1]["factor"] != "resolution")
@@ -489,8 +478,6 @@ def budget_table(cpu: dict, gpu: dict | None, budgets: dict) -> str:
 
 def replot(paths: list[str], folder: str | None, budgets: dict = None) -> int:
     """``--from-json CPU.json [GPU.json]``: figures of saved results and the error-budget table."""
-    import json
-
     results = [json.loads(Path(p).read_text()) for p in paths]
     if folder:
         for result in results:
@@ -519,7 +506,26 @@ def main_args(args, device: str) -> int:
     size = "quick" if args.quick else args.size
     json_path = args.json or (str(Path(args.out) / f"pareto_{'cpu' if device == 'cpu' else 'gpu'}.json")
                               if args.out else None)
-    result = run(names, device, size, args.max_wall, after_run=lambda r: write_result(r, json_path, echo=False))
+    earlier = None
+    if args.update:
+        if not (json_path and Path(json_path).is_file()):
+            print("hetfluid-bench: error: --update needs an existing --json file", file=sys.stderr)
+            return 2
+        earlier = json.loads(Path(json_path).read_text())
+        if earlier.get("size") != size or earlier["machine"]["device"] != device:
+            print(f"hetfluid-bench: error: {json_path} holds size {earlier.get('size')!r} on "
+                  f"{earlier['machine']['device']}, not {size!r} on {device}", file=sys.stderr)
+            return 2
+
+    def merged(r: dict) -> dict:  # --update: the earlier file's other cases kept as they were
+        if earlier is None:
+            return r
+        cases = {**earlier["cases"], **r["cases"]}
+        return {**r, "cases": {n: cases[n] for n in CASE_ORDER if n in cases}}
+
+    result = run(names, device, size, args.max_wall,
+                 after_run=lambda r: write_result(merged(r), json_path, echo=False))
+    result = merged(result)
     write_result(result, json_path, echo=False)
     print(result["design"])
     for name, case in result["cases"].items():
