@@ -86,3 +86,67 @@ def test_hetfluid_sim_writes_probe_series_to_json_and_csv(tmp_path):
     # a scene without probes cannot write their CSV: a clear error, exit 2
     path.write_text(yaml.safe_dump(tank_scene([])))
     assert main(["--scene", str(path), "--device", "cpu", "--steps", "1", "--quiet", "--probes-csv", str(csv)]) == 2
+
+
+def test_probes_are_recorded_as_fluid_pressure_and_point_stamped(tmp_path):
+    """hetfluid-sim --mcap records each probe on /hetfluid/probes/<name> (the node's layout)."""
+    import yaml
+
+    from hetfluid_ros.cli.sim import main
+    from hetfluid_ros.io import mcap_read
+
+    scene = tank_scene([{"pressure": {"name": "floor", "position": [0.08, 0.08, 0.0]}},
+                        {"height": {"name": "centre", "x": 0.08, "y": 0.08}}])
+    path = tmp_path / "tank.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    mcap = tmp_path / "run.mcap"
+    assert main(["--scene", str(path), "--device", "cpu", "--steps", "3", "--quiet", "--mcap", str(mcap)]) == 0
+    msgs = list(mcap_read.iter_messages(mcap, ["/hetfluid/probes/floor", "/hetfluid/probes/centre"]))
+    pressure = [m for m in msgs if m.topic.endswith("floor")]
+    height = [m for m in msgs if m.topic.endswith("centre")]
+    assert len(pressure) == len(height) == 3  # one per frame at the default poses rate (60 Hz)
+    assert pressure[0].type_name == "sensor_msgs/msg/FluidPressure"
+    assert pressure[-1].message.fluid_pressure > 0.0 and pressure[-1].message.header.frame_id == "world"
+    assert height[-1].type_name == "geometry_msgs/msg/PointStamped"
+    assert (height[-1].message.point.x, height[-1].message.point.y) == (0.08, 0.08)
+    assert 0.17 < height[-1].message.point.z < 0.22
+
+
+def test_node_publishes_each_probe_on_its_own_topic(tmp_path):
+    import time
+
+    import rclpy
+    import yaml
+    from geometry_msgs.msg import PointStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import FluidPressure
+
+    from hetfluid_ros.ros.node import HetfluidNode
+
+    path = tmp_path / "tank.yaml"
+    path.write_text(yaml.safe_dump(tank_scene([{"pressure": {"name": "floor", "position": [0.08, 0.08, 0.0]}},
+                                               {"height": {"name": "centre", "x": 0.08, "y": 0.08}}])))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = HetfluidNode(context=ctx, parameter_overrides=[Parameter("scene", value=str(path)),
+                                                          Parameter("device", value="cpu")])
+    client = rclpy.create_node("probe_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(client)
+    got = {"p": [], "h": []}
+    client.create_subscription(FluidPressure, "/hetfluid/probes/floor", got["p"].append, 10)
+    client.create_subscription(PointStamped, "/hetfluid/probes/centre", got["h"].append, 10)
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not (len(got["p"]) > 3 and len(got["h"]) > 3):
+            ex.spin_once(timeout_sec=0.05)
+        assert len(got["p"]) > 3 and len(got["h"]) > 3
+        assert got["p"][-1].fluid_pressure > 0.0 and got["p"][-1].header.frame_id == "world"
+        assert 0.17 < got["h"][-1].point.z < 0.22 and got["h"][-1].point.x == 0.08
+    finally:
+        node.stop()
+        node.destroy_node()
+        client.destroy_node()
+        rclpy.shutdown(context=ctx)

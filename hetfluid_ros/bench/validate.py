@@ -15,6 +15,7 @@ import numpy as np
 from ..sim.scenes import load_scene
 from ..sim.world import World
 from .progress import Progress
+from .validate_impact import case_impact_pressure
 
 G = 9.81
 DAM_A = 0.146  # Koshizuka & Oka column width [m]
@@ -181,4 +182,4 @@ def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = Tr
     }
 
 
-CASES = {"hydrostatic": case_hydrostatic, "dam_break": case_dam_break}
+CASES = {"hydrostatic": case_hydrostatic, "dam_break": case_dam_break, "impact_pressure": case_impact_pressure}

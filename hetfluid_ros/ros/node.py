@@ -50,6 +50,7 @@ from ..sim.world import SimulationDiverged
 from . import parameters as P
 from .cloud_publisher import CloudPublisher
 from .frames import frame_prefix
+from .probes import MSG_CLASSES as PROBE_MSG_CLASSES, probe_topics
 from .recording import OUTPUT_TOPICS, REQUEST_TOPICS, SessionRecorder, scene_yaml_text
 from .runner import BODY_KEYS, FLUID_ADD, RESET, SET_STATE, SPAWN, OutputSettings, RateMeter, SimRunner, \
     build_outputs, build_world, cloud_snapshot, due_outputs, sim_status
@@ -130,6 +131,11 @@ class HetfluidNode(Node):
             self._pubs[key] = pub
             self.topics[key] = pub.topic_name
         self._diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, OUTPUT_TOPICS["status"][2])
+        self.probe_topics = probe_topics(world)  # one topic per scene probe: ~/probes/<name>
+        for key, (rel, type_name, qos) in self.probe_topics.items():
+            pub = self.create_publisher(PROBE_MSG_CLASSES[type_name], "~/" + rel, qos)
+            self._pubs[key] = pub
+            self.topics[key] = pub.topic_name
         sub_spawn = self.create_subscription(MarkerArray, "~/spawn", lambda m: self._enqueue(SPAWN, m),
                                              REQUEST_TOPICS[SPAWN][2])
         sub_fluid = self.create_subscription(Marker, "~/fluid/add", lambda m: self._enqueue(FLUID_ADD, m),
@@ -157,7 +163,7 @@ class HetfluidNode(Node):
                 "node": self.get_fully_qualified_name(), "started_wall": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                                         time.gmtime())},
                 qos={k: pub.qos_profile for k, pub in self._pubs.items()},  # as offered, overrides included
-                flush_interval_s=values["mcap.flush_interval_s"])
+                flush_interval_s=values["mcap.flush_interval_s"], extra_topics=self.probe_topics)
             self.get_logger().info(f"recording to {mcap_path}")
 
         # clouds: built, published and recorded on their own thread (ros/cloud_publisher.py)
@@ -444,6 +450,8 @@ class HetfluidNode(Node):
         for key in ("clock", "tf", "poses", "markers", "odometry", "wrenches"):
             if key in msgs:
                 self._emit(key, msgs[key], record)
+        for key, msg in msgs.get("probes", {}).items():
+            self._emit(key, msg, record)
         if clouds is not None:
             self._clouds.submit(clouds)
 

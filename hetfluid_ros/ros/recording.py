@@ -1,6 +1,7 @@
 """What a hetfluid recording holds, shared by the node, ``hetfluid-sim --mcap`` and the resimulator.
 
-Topics: every output (``OUTPUT_TOPICS``) and every applied request on its input topic
+Topics: every output (``OUTPUT_TOPICS``, plus one ``probes/<name>`` per scene probe, see
+:mod:`hetfluid_ros.ros.probes`) and every applied request on its input topic
 (``REQUEST_TOPICS``; a ``~/reset`` call is recorded as std_msgs/Empty on the service name).
 Log time = timeline stamp (see :mod:`hetfluid_ros.ros.runner`): a request's frame is
 ``log_time // frame_dt_ns``. Metadata record ``hetfluid``: scene (name or path, and the YAML text
@@ -84,7 +85,7 @@ class SessionRecorder:
 
     def __init__(self, path: str, topics: dict[str, str], metadata: dict, qos: dict | None = None,
                  outputs=tuple(OUTPUT_TOPICS), requests=tuple(REQUEST_TOPICS),
-                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S):
+                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S, extra_topics: dict | None = None):
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         self.recorder = McapRecorder(path, flush_interval_s=flush_interval_s, bag_metadata=True)
         self.path = path
@@ -93,6 +94,9 @@ class SessionRecorder:
         self._keys = set()
         for key in (*outputs, *requests):
             rel, type_name, default_qos = {**OUTPUT_TOPICS, **REQUEST_TOPICS}[key]
+            self.recorder.add_topic(self.topics[key], type_name, (qos or {}).get(key, default_qos))
+            self._keys.add(key)
+        for key, (rel, type_name, default_qos) in (extra_topics or {}).items():  # the scene's probes
             self.recorder.add_topic(self.topics[key], type_name, (qos or {}).get(key, default_qos))
             self._keys.add(key)
         meta = {k: v if isinstance(v, str) else json.dumps(v) for k, v in metadata.items()}
@@ -141,21 +145,26 @@ class OfflineRecording:
         budget = world.budget  # hetfluid-sim's --max-particles etc., as the node's budget.* parameters
         params.update({"budget.max_particles": budget.max_particles, "budget.max_bodies": budget.max_bodies,
                        "budget.memory_headroom_mib": budget.memory_headroom_mib})
-        topics = default_topics()
+        from .probes import probe_topics
+
+        extra = probe_topics(world)
+        topics = {**default_topics(), **{k: topic_name(v[0]) for k, v in extra.items()}}
         self.recorder = SessionRecorder(path, topics, {
             "scene": scene_arg, "scene_source": scene.source, "scene_yaml": scene_yaml_text(scene_arg),
             "device": str(device), "frame_id": "world", "frame_dt_ns": str(self.runner.frame_dt_ns),
             "parameters": {k: P.jsonable(v) for k, v in params.items()},
             "solver_overrides": {k: P.jsonable(v) for k, v in overrides.items()},
             "bodies_available": self.runner.bodies, "node": "hetfluid-sim"},
-            outputs=("cloud", "rigid", "poses", "markers", "tf", "odometry", "wrenches", "status"), requests=())
+            outputs=("cloud", "rigid", "poses", "markers", "tf", "odometry", "wrenches", "status"), requests=(),
+            extra_topics=extra)
         self._record(["poses", "markers", "tf", "odometry", "wrenches", "cloud"])
 
     def _record(self, keys) -> None:
         from .runner import build_outputs
 
         for key, msg in build_outputs(self.runner, keys, self.settings).items():
-            self.recorder.output(key, msg, self.runner.stamp_ns)
+            for k, m in (msg.items() if key == "probes" else [(key, msg)]):
+                self.recorder.output(k, m, self.runner.stamp_ns)
 
     def after_frame(self, stats) -> None:
         """Record the outputs due after the frame World.step_frame() just finished."""

@@ -30,6 +30,7 @@ from ..sim.scenes import Scene, containment
 from ..sim.world import FrameStats, World
 from . import frames
 from .cloud_publisher import CloudSnapshot
+from .probes import probe_messages
 from .marker_parsing import ACTION_NAMES, RequestError, marker_name, parse_entity_state, parse_fluid_marker, \
     parse_spawn_marker
 from .recording import FLUID_ADD, RESET, SET_STATE, SPAWN
@@ -285,7 +286,7 @@ def due_outputs(settings: OutputSettings, frame_index: int, frame_dt: float) -> 
             due.append("rigid")
     k = period_frames(settings.poses_rate, frame_dt)
     if k and frame_index % k == 0:
-        due += list(BODY_KEYS)
+        due += list(BODY_KEYS) + ["probes"]  # probes: the scene's, if any (ros.probes)
     if settings.publish_clock:
         due.append("clock")
     return due
@@ -300,6 +301,8 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
     w, stamp, fid = runner.world, runner.stamp_ns, runner.frame_id
     out = {}
     keys = list(keys)
+    if "probes" in keys and not w.probes.empty:
+        probes = probe_messages(w, stamp, fid)  # {probe key: message}; checks its readings first
     clouds = cloud_snapshot(runner, keys, settings)
     if any(k in keys for k in ("poses", "markers", "rigid")) and runner.bodies:
         names, bpos, bquat = w.body_poses()
@@ -323,6 +326,8 @@ def build_outputs(runner: SimRunner, keys, settings: OutputSettings) -> dict:
         out["wrenches"] = frames.wrenches(stamp, states) if states is not None else []
     if "clock" in keys:
         out["clock"] = convert.clock(stamp)
+    if "probes" in keys and not w.probes.empty:
+        out["probes"] = probes
     return out
 
 

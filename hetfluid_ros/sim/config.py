@@ -68,6 +68,14 @@ class SolverConfig:
                               "fastest expected speed (initial speeds plus free fall, bodies' speeds), which "
                               "free fall and splash jets never reach", "m/s", 0.0, 1e5)
     gravity: tuple = _param((0.0, 0.0, -9.81), "gravity vector", "m/s^2")
+    density_diffusion: float = _param(0.0, "WCSPH: delta of the delta-SPH density diffusion (Antuono et al. 2010, "
+                                      "renormalised gradient); > 0 integrates the density with the continuity "
+                                      "equation plus delta*h*c0 times the diffusion term (0.1 is the usual value), "
+                                      "0 takes the kernel sum of the positions", "", 0.0, 1.0)
+    negative_pressure: str = _param("clamp", "WCSPH: 'clamp' p >= 0; 'allow' keeps negative EOS pressures (suction "
+                                    "behind a retreating flow, at walls too) with Monaghan's 2000 artificial "
+                                    "pressure against the tensile instability; needs density_diffusion > 0",
+                                    choices=("clamp", "allow"))
     # -- pressure solver -----------------------------------------------------------------------
     pressure_solver: str = _param("wcsph", "'wcsph': weakly compressible (EOS, dt set by the sound speed); "
                                   "'dfsph': divergence-free SPH after Bender & Koschier 2017 (Jacobi pressure "

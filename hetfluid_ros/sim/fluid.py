@@ -13,23 +13,51 @@ import warp as wp
 
 from .boundary import WALL_CONTACT_RANGE, WALL_MARGIN, BoundarySet, boundary_pair_force, enforce_walls, wall_contact_gains
 from .hashing import SpatialHash
-from .kernels import SPIKY_FACTOR, poly6_grad, poly6_laplacian, spiky, spiky_grad, viscosity_laplacian
+from .density_diffusion import (add_sample_density_rate, continuity_fields, continuity_rate, integrate_density,
+                                predict_velocity, start_density)
+from .kernels import SPIKY_FACTOR, poly6_grad, poly6_laplacian, spiky, spiky_grad, spiky_np, viscosity_laplacian
 from .model import EOS_TAIT, Model, tait_stiffness
 from .state import State
 
 INTEGRATOR_SYMPLECTIC = 0
 INTEGRATOR_EXPLICIT = 1
+# Monaghan 2000 artificial pressure against the tensile instability (negative_pressure 'allow'):
+# epsilon and the exponent n = 4 of (W(r)/W(dx))^n, his values for fluids
+TENSILE_EPSILON = 0.2
 
 
 @wp.func
-def equation_of_state(rho: float, rho0: float, eos: int, stiffness: float, gamma: float):
-    """Pressure [Pa], clamped at zero to avoid tensile clumping at the free surface."""
+def signed_pressure(rho: float, rho0: float, eos: int, stiffness: float, gamma: float):
+    """Pressure [Pa] of the EOS, negative below rest density."""
     p = float(0.0)
     if eos == EOS_TAIT:
         p = stiffness * (wp.pow(rho / rho0, gamma) - 1.0)
     else:
         p = stiffness * (rho - rho0)
-    return wp.max(p, 0.0)
+    return p
+
+
+@wp.func
+def equation_of_state(rho: float, rho0: float, eos: int, stiffness: float, gamma: float):
+    """Pressure [Pa], clamped at zero to avoid tensile clumping at the free surface."""
+    return wp.max(signed_pressure(rho, rho0, eos, stiffness, gamma), 0.0)
+
+
+@wp.kernel
+def pressure_from_density(rho: wp.array(dtype=float), rho0: float, eos: int, stiffness: float, gamma: float,
+                          clamp: int, p: wp.array(dtype=float)):
+    """Continuity density: the EOS pressure [Pa], clamped at zero unless negative pressure is allowed."""
+    i = wp.tid()
+    value = signed_pressure(rho[i], rho0, eos, stiffness, gamma)
+    if clamp:
+        value = wp.max(value, 0.0)
+    p[i] = value
+
+
+@wp.func
+def tensile_term(p: float, rho: float):
+    """Monaghan 2000 artificial pressure R_i / epsilon [m^5/(kg s^2)]: |p|/rho^2 where p < 0, else 0."""
+    return wp.max(-p, 0.0) / (rho * rho)
 
 
 @wp.kernel
@@ -62,7 +90,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
                    friction: wp.array(dtype=float), has_static: int,
                    mass: float, h: float, grad_correction: float, mu: float, sigma: float,
                    surface_threshold: float, contact_range: float, contact_k: float, contact_c: float,
-                   gravity: wp.vec3, a_out: wp.array(dtype=wp.vec3)):
+                   gravity: wp.vec3, tensile_eps: float, inv_w_dx: float, a_out: wp.array(dtype=wp.vec3)):
     tid = wp.tid()
     i = wp.hash_grid_point_id(fluid_grid, tid)
     xi = x[i]
@@ -85,7 +113,12 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
                 rhoj = rho[j]
                 # symmetric pressure term (momentum conserving; Müller's (p_i+p_j)/2 form yields
                 # only half of grad p on a full neighbourhood, doubling hydrostatic compression)
-                f_pressure -= (mass * rhoi * (p_i / (rhoi * rhoi) + p[j] / (rhoj * rhoj))) * spiky_grad(r, dist, h)
+                pair = p_i / (rhoi * rhoi) + p[j] / (rhoj * rhoj)
+                if tensile_eps > 0.0:  # negative pressure allowed: Monaghan's repulsion against pairing
+                    fw = spiky(r2, h) * inv_w_dx
+                    fw = fw * fw
+                    pair += tensile_eps * (tensile_term(p_i, rhoi) + tensile_term(p[j], rhoj)) * fw * fw
+                f_pressure -= (mass * rhoi * pair) * spiky_grad(r, dist, h)
                 f_visc += (mass * viscosity_laplacian(dist, h) / rhoj) * (v[j] - vi)
                 if sigma > 0.0:
                     normal += (mass / rhoj) * poly6_grad(r, r2, h)
@@ -165,12 +198,25 @@ class FluidSolver:
         # the density of a particle alone (its own kernel only), with a margin for float rounding
         self.isolated_density = 1.001 * model.density_scale * model.particle_mass * SPIKY_FACTOR / model.h**3
         self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
+        # delta-SPH (WCSPH): continuity density plus diffusion; else the kernel sum of the positions
+        self.continuity = cfg.density_diffusion > 0.0 and cfg.pressure_solver == "wcsph"
+        self.clamp_pressure = cfg.negative_pressure == "clamp"
+        if not self.clamp_pressure and not self.continuity and cfg.pressure_solver == "wcsph":
+            raise ValueError("negative_pressure 'allow' needs density_diffusion > 0: the kernel-sum density is short "
+                             "of rho0 at every free surface, so surface particles would pull the fluid together")
+        self.tensile_eps = 0.0 if self.clamp_pressure else TENSILE_EPSILON
+        self.inv_w_dx = 1.0 / float(spiky_np(cfg.spacing, model.h))
+        self._fresh_state = None  # the State whose continuity density has been started
         with wp.ScopedDevice(model.device):
             self.max_speed = wp.zeros(1, dtype=float)
             self.max_accel = wp.zeros(1, dtype=float)
             self.bad_count = wp.zeros(1, dtype=int)
             self.runaway = wp.zeros(0, dtype=int)
             self._energy = wp.zeros(0, dtype=float)
+            self.kernel_rho = wp.zeros(0, dtype=float)  # continuity: the kernel-sum density [kg/m^3]
+            self.grad_rho = wp.zeros(0, dtype=wp.vec3)
+            self.drho = wp.zeros(0, dtype=float)
+            self.v_next = wp.zeros(0, dtype=wp.vec3)
 
     def set_sound_speed(self, sound_speed: float) -> None:
         """Use sound speed c [m/s]: the Tait stiffness and the wall contact gains follow it (the
@@ -221,19 +267,67 @@ class FluidSolver:
         self.fluid_hash.build(state.x)
         static_id = bnd.table.id if bnd.count else self.fluid_hash.id
         has_static = 1 if bnd.count else 0
-        wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions,
-                                       bnd.psi, has_static, m.particle_mass, m.h, m.density_scale, m.rest_density,
-                                       m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p],
-                  device=m.device)
+        if self.continuity:
+            self._continuity_density(state, static_id, has_static)
+        else:
+            wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions,
+                                           bnd.psi, has_static, m.particle_mass, m.h, m.density_scale,
+                                           m.rest_density, m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p],
+                      device=m.device)
         if hooks is not None:
             hooks.fluid_density(self, state)
         wp.launch(compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho, state.p, static_id,
                                       bnd.positions, bnd.psi, bnd.friction, has_static,
                                       m.particle_mass, m.h, m.gradient_correction, cfg.viscosity, cfg.surface_tension,
                                       cfg.surface_threshold, self.contact_range, self.contact_k, self.contact_c,
-                                      m.gravity, state.a], device=m.device)
+                                      m.gravity, self.tensile_eps, self.inv_w_dx, state.a], device=m.device)
         if hooks is not None:
             hooks.fluid_accel(self, state)
+
+    def _continuity_density(self, state: State, static_id, has_static: int) -> None:
+        """delta-SPH: pressure from the state's density and its rate d rho/dt (see :mod:`.density_diffusion`);
+        a fresh state first starts from the kernel sum, at least rho0."""
+        m, cfg, bnd, n = self.model, self.model.config, self.boundary, state.count
+        if self.kernel_rho.shape[0] != n:
+            with wp.ScopedDevice(m.device):
+                self.kernel_rho = wp.zeros(n, dtype=float)
+                self.grad_rho = wp.zeros(n, dtype=wp.vec3)
+                self.drho = wp.zeros(n, dtype=float)
+        if self._fresh_state is not state:
+            wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions, bnd.psi, has_static,
+                                           m.particle_mass, m.h, m.density_scale, m.rest_density, m.eos,
+                                           self.stiffness, cfg.tait_gamma, self.kernel_rho, state.p], device=m.device)
+            wp.launch(start_density, n, [self.kernel_rho, m.rest_density, state.rho], device=m.device)
+            self._fresh_state = state
+        wp.launch(continuity_fields, n, [self.fluid_hash.id, state.x, state.rho, static_id, bnd.positions, bnd.psi,
+                                         has_static, m.particle_mass, m.h, m.density_scale, self.kernel_rho,
+                                         self.grad_rho], device=m.device)
+        wp.launch(pressure_from_density, n, [state.rho, m.rest_density, m.eos, self.stiffness, cfg.tait_gamma,
+                                             1 if self.clamp_pressure else 0, state.p], device=m.device)
+        self.drho.zero_()  # moving bodies add theirs in the density hook, fluid and walls in integrate()
+
+    def _density_rate(self, state: State, dt: float) -> None:
+        """Continuity: add the fluid and wall terms of d rho/dt, with the velocities the positions move by."""
+        m, cfg, bnd, n = self.model, self.model.config, self.boundary, state.count
+        if self.integrator == INTEGRATOR_SYMPLECTIC:
+            if self.v_next.shape[0] != n:
+                self.v_next = wp.zeros(n, dtype=wp.vec3, device=m.device)
+            wp.launch(predict_velocity, n, [state.v, state.a, dt, self.v_next], device=m.device)
+            v = self.v_next
+        else:
+            v = state.v
+        static_id = bnd.table.id if bnd.count else self.fluid_hash.id
+        diffusion = cfg.density_diffusion * m.h * self.sound_speed
+        wp.launch(continuity_rate, n, [self.fluid_hash.id, state.x, v, state.rho, self.grad_rho, static_id,
+                                       bnd.positions, bnd.psi, 1 if bnd.count else 0, m.particle_mass, m.h,
+                                       m.density_scale, diffusion, self.drho], device=m.device)
+
+    def add_moving_density_rate(self, state: State, sample_grid, sample_x, sample_v, sample_psi) -> None:
+        """Continuity density: moving boundary samples (bodies) in d rho/dt (the rigid solver's density hook)."""
+        m = self.model
+        wp.launch(add_sample_density_rate, state.count, [self.fluid_hash.id, state.x, state.v, sample_grid, sample_x,
+                                                         sample_v, sample_psi, m.h, m.density_scale, self.drho],
+                  device=m.device)
 
     def integrate(self, state: State, dt: float) -> None:
         """Advance the fluid by dt [s] with the accelerations of the last :meth:`evaluate`."""
@@ -242,10 +336,15 @@ class FluidSolver:
             return
         if self.runaway.shape[0] != n:
             self.runaway = wp.zeros(n, dtype=int, device=self.model.device)
-        wp.launch(integrate_particles, n, [state.x, state.v, state.a, state.rho, self.isolated_density, dt,
+        if self.continuity:
+            self._density_rate(state, dt)
+        neighbours = self.kernel_rho if self.continuity else state.rho  # who has neighbours: the kernel sum
+        wp.launch(integrate_particles, n, [state.x, state.v, state.a, neighbours, self.isolated_density, dt,
                                            self.integrator, self.speed_limit, self.max_speed,
                                            self.max_accel, self.bad_count, self.runaway],
                   device=self.model.device)
+        if self.continuity:
+            wp.launch(integrate_density, n, [state.rho, self.drho, dt], device=self.model.device)
         bnd, m = self.boundary, self.model
         if bnd.count:
             wp.launch(enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid, bnd.solid_center,

@@ -572,8 +572,11 @@ class RigidSolver:
             self.rigid_hash.build(self.sx)
 
     def fluid_density(self, fluid, state) -> None:
-        """Hook of FluidSolver.evaluate: moving samples in the fluid density."""
-        if self.sample_total:
+        """Hook of FluidSolver.evaluate: moving samples in the fluid density (or, with the continuity
+        density of density_diffusion, in its rate)."""
+        if self.sample_total and getattr(fluid, "continuity", False):
+            fluid.add_moving_density_rate(state, self.sample_hash.id, self.px, self.pv, self.p_psi)
+        elif self.sample_total:
             m = self.model
             wp.launch(add_sample_density, state.count,
                       [fluid.fluid_hash.id, state.x, self.sample_hash.id, self.px, self.p_psi, m.h, m.density_scale, m.rest_density,

@@ -27,7 +27,8 @@ from . import containment
 
 MAX_COORDINATE = 1e6
 """[m] Farthest accepted position on any axis (device positions are float32: their step there is 6 cm)."""
-BUILTIN_SCENES = ("hydrostatic", "dam_break", "demo", "floating_box", "bounce", "teapot_rain", "momentum", "stack")
+BUILTIN_SCENES = ("hydrostatic", "dam_break", "demo", "floating_box", "bounce", "teapot_rain", "momentum", "stack",
+                  "impact_pressure")
 
 
 class SceneError(ValueError):

@@ -1,0 +1,134 @@
+"""Validation case ``impact_pressure``: the Lobovsky et al. 2014 dam break against its far-wall sensors.
+
+The built-in scene ``impact_pressure`` (H = 0.3 m column, 2H long, tank 1.61 m) as a slab four
+spacings wide; wall pressure probes P1, P3, P4 (3, 30, 80 mm above the floor on the far wall, see
+:mod:`hetfluid_ros.sim.probes`) sampled every millisecond. In the experiment's units t* = t sqrt(g/H),
+p* = p / (rho g H), each sensor gives:
+
+- the first impact peak: the largest p* before t* = 3 (the post-impact window starts there), and
+  its time t*; the arrival time, when p* first reaches half that peak (less noise-prone than the argmax);
+- the post-impact mean of p* over t* in [3, 6];
+- the noise: the standard deviation of the 1 ms signal about a straight-line fit over the quiet
+  window t* in [4, 5.5] (the experiment's own signal varies by ~0.02 p* there), and the fraction
+  of wet samples (t* in [3, 6]) that read exactly 0.
+
+Errors are fractions of the experimental value (times: of the experimental time).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..sim.scenes import parse_scene
+from ..sim.world import World
+from .progress import Progress
+
+G = 9.81
+H = 0.3  # [m] column height
+SENSORS = ("P1", "P3", "P4")
+PEAK_BEFORE = 3.0  # t*: the first impact peak lies before the post-impact window
+MEAN_WINDOW = (3.0, 6.0)
+QUIET_WINDOW = (4.0, 5.5)
+SLAB_LAYERS = 4  # slab width in spacings
+PRESSURE_DATA = Path(__file__).resolve().parent / "data" / "dam_break_pressure_lobovsky2014.csv"
+
+
+def load_pressure_data() -> dict[str, np.ndarray]:
+    """{sensor: (t*, p*) points} of Lobovsky et al. 2014 (H = 300 mm), sources in the file's header."""
+    with PRESSURE_DATA.open() as f:
+        rows = list(csv.reader(line for line in f if not line.startswith("#")))
+    out: dict[str, list] = {}
+    for name, t, p in rows[1:]:
+        out.setdefault(name.split("_")[-1], []).append((float(t), float(p)))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def signal_figures(t: np.ndarray, p: np.ndarray) -> dict:
+    """Impact figures of one p*(t*) signal (see the module docstring)."""
+    before = t <= PEAK_BEFORE
+    k = int(np.argmax(np.where(before, p, -np.inf)))
+    peak = float(p[k])
+    arrival = float(t[np.flatnonzero(before & (p >= 0.5 * peak))[0]]) if peak > 0 else float("nan")
+    wet = (t >= MEAN_WINDOW[0]) & (t <= MEAN_WINDOW[1])
+    out = {"peak": peak, "peak_time": float(t[k]), "arrival_time": arrival,
+           "mean_3_6": float(p[wet].mean()) if wet.any() else float("nan")}
+    quiet = (t >= QUIET_WINDOW[0]) & (t <= QUIET_WINDOW[1])
+    if quiet.sum() > 2:
+        fit = np.polyval(np.polyfit(t[quiet], p[quiet], 1), t[quiet])
+        out["noise_std"] = float(np.std(p[quiet] - fit))
+        out["zero_fraction"] = float(np.mean(p[wet] == 0.0))
+    return out
+
+
+def impact_scene(spacing: float, overrides: dict):
+    """The built-in scene as a slab SLAB_LAYERS spacings wide, probes on its centre line, discs 1.5 dx."""
+    data = yaml.safe_load(resources.files("hetfluid_ros.sim.scenes").joinpath("impact_pressure.yaml").read_text())
+    width = SLAB_LAYERS * spacing
+    data["fluid"][0]["box"]["hi"][1] = width
+    data["static"][0]["tank"]["hi"][1] = width
+    for item in data["probes"]:
+        probe = next(iter(item.values()))
+        if "position" in probe:
+            probe["position"][1] = 0.5 * width
+            probe["radius"] = 1.5 * spacing
+        else:
+            probe["y"] = 0.5 * width
+    return parse_scene(data, "builtin:impact_pressure", overrides={**overrides, "spacing": spacing})
+
+
+def case_impact_pressure(device: str = "cpu", quick: bool = False, progress: bool = True,
+                         overrides: dict | None = None, t_star_max: float | None = None) -> dict:
+    """Run the Lobovsky dam break to t* = 6.2 (quick: H/15 spacing, else H/30) and score P1, P3, P4.
+
+    ``overrides``: solver parameters (``spacing`` sets the resolution, e.g. ``density_diffusion``);
+    ``t_star_max`` stops earlier (figures past it are then NaN).
+    """
+    overrides = dict(overrides or {})
+    spacing = float(overrides.pop("spacing", H / 15 if quick else H / 30))
+    scene = impact_scene(spacing, overrides)
+    world = World(scene.finalize(device))
+    time_scale = math.sqrt(G / H)  # t* = t sqrt(g/H)
+    t_end = (t_star_max or 6.2) / time_scale
+    frames = math.ceil(t_end / world.model.config.frame_dt - 1e-9)
+    names = world.probes.names()
+    rows = []
+    bar = Progress("impact_pressure", frames, enabled=progress)
+    for _ in range(frames):
+        stats = world.step_frame()
+        r = world.probe_readings()
+        rows.append([stats.time * time_scale] + [r[n] / (world.model.rest_density * G * H) for n in names])
+        bar.update(f"t*={rows[-1][0]:.2f} P1*={rows[-1][1]:.2f}")
+    bar.close()
+    series = np.array(rows)
+    t = series[:, 0]
+    exp = load_pressure_data()
+    sensors = {}
+    for k, name in enumerate(names):
+        if name not in SENSORS:
+            continue
+        sim = signal_figures(t, series[:, 1 + k])
+        ref = signal_figures(exp[name][:, 0], exp[name][:, 1])
+        sim.update({"peak_error": abs(sim["peak"] - ref["peak"]) / ref["peak"],
+                    "peak_time_error": abs(sim["peak_time"] - ref["peak_time"]) / ref["peak_time"],
+                    "arrival_time_error": abs(sim["arrival_time"] - ref["arrival_time"]) / ref["arrival_time"],
+                    "mean_error": abs(sim["mean_3_6"] - ref["mean_3_6"]) / ref["mean_3_6"],
+                    "experiment": {key: ref[key] for key in ("peak", "peak_time", "arrival_time", "mean_3_6")}})
+        sensors[name] = sim
+    cfg = world.model.config
+    decimate = max(1, len(t) // 600)  # the curves for plots: about 600 points
+    return {
+        "particles": world.model.fluid_count, "spacing": cfg.spacing,
+        "density_diffusion": getattr(cfg, "density_diffusion", 0.0),
+        "sensors": sensors,
+        "max_peak_error": max(s["peak_error"] for s in sensors.values()),
+        "max_mean_error": max(s["mean_error"] for s in sensors.values()),
+        "series": {"t_star": np.round(t[::decimate], 4).tolist(),
+                   **{n: np.round(series[::decimate, 1 + k], 4).tolist() for k, n in enumerate(names)
+                      if n in SENSORS}},
+    }
