@@ -8,6 +8,7 @@ often and is representable exactly in float64.
 import numpy as np
 import pytest
 
+from hetfluid_ros.sim import broadphase
 from hetfluid_ros.sim.broadphase import (FLAG_BODY, FLAG_FLUID, FLAG_STATIC, BroadPhase, FluidOccupancy,
                                          body_pairs, static_overlaps)
 
@@ -50,15 +51,19 @@ def run_scene(rng, n=300, m=12):
 
 
 # -- body-body pairs --------------------------------------------------------------------------
+@pytest.mark.parametrize("grid_min", [2, None])  # 2: the grid path at every size; None: the default switch
 @pytest.mark.parametrize("seed", range(6))
-def test_body_pairs_match_brute_force(seed):
+def test_body_pairs_match_brute_force(seed, grid_min, monkeypatch):
+    if grid_min is not None:
+        monkeypatch.setattr(broadphase, "_GRID_MIN_BODIES", grid_min)
     rng = np.random.default_rng(seed)
     lo, hi = random_boxes(rng, int(rng.integers(2, 500)), large_fraction=[0.0, 0.02, 0.3][seed % 3])
     np.testing.assert_array_equal(body_pairs(lo, hi), brute_pairs(lo, hi))
 
 
-def test_body_pairs_with_many_large_bodies_and_points():
+def test_body_pairs_with_many_large_bodies_and_points(monkeypatch):
     """Half the bodies are 10x larger and some have zero extent: the large-body sweep path."""
+    monkeypatch.setattr(broadphase, "_GRID_MIN_BODIES", 2)
     rng = np.random.default_rng(7)
     lo, hi = random_boxes(rng, 400, size=0.3, large_fraction=0.5)
     hi[:40] = lo[:40]
@@ -75,8 +80,9 @@ def test_touching_faces_edges_and_corners_overlap():
     assert (1, 4) not in pairs  # 1e-12 gap
 
 
-def test_far_apart_clusters_and_huge_coordinates():
+def test_far_apart_clusters_and_huge_coordinates(monkeypatch):
     """Bodies a million metres apart: the wrapped grid table must not invent or lose pairs."""
+    monkeypatch.setattr(broadphase, "_GRID_MIN_BODIES", 2)
     rng = np.random.default_rng(3)
     lo, hi = random_boxes(rng, 200)
     lo[100:] += 1e6

@@ -38,6 +38,9 @@ _MAX_CELLS_PER_AXIS = (1 << _BITS_PER_AXIS) - 2  # one spare cell on each side f
 _CELL_INFLATION = 1.0 + 1e-6  # keeps "overlap => neighbouring cells" true under rounding
 _MIN_BODIES_PER_THREAD = 2048  # smaller chunks cost more in thread hand-offs than they save
 _MAX_LARGE_BODIES = 64  # bodies wider than the grid cell, paired by sort-and-sweep instead
+# below this many bodies one all-pairs test on x, then y and z on its survivors, beats building
+# the grid (teapot_rain's 200 bodies: 0.1 ms against 1.3 ms on the 2-core development machine)
+_GRID_MIN_BODIES = 512
 _MAX_SCALED_COORDINATE = 2.0**52  # |x / cell_size| beyond this loses integer precision
 
 
@@ -450,9 +453,20 @@ def _find_pairs(lo: np.ndarray, hi: np.ndarray, map_chunks) -> np.ndarray:
     """body_pairs on validated (3, n) corners; map_chunks(work, n) runs work(slice) over range(n)."""
     if lo.shape[1] < 2:
         return np.empty((0, 2), dtype=np.int32)
+    if lo.shape[1] < _GRID_MIN_BODIES:
+        return _all_pairs(lo, hi)
     grid = _BodyGrid(lo, hi)
     found = map_chunks(grid.small_pairs, grid.position_count) + [grid.large_pairs()]
     return _canonical_pairs(np.concatenate(found), lo.shape[1])
+
+
+def _all_pairs(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """body_pairs by testing every pair on x, then the survivors on y and z: (k, 2) int32, sorted."""
+    x_lo, x_hi = lo[0], hi[0]
+    on_x = (x_lo[:, None] <= x_hi[None, :]) & (x_lo[None, :] <= x_hi[:, None])
+    a, b = np.nonzero(np.triu(on_x, k=1))  # row-major: sorted by a, then b
+    a, b = _overlapping(lo, hi, a, b)
+    return np.stack([a, b], axis=1).astype(np.int32)
 
 
 def _touched(ids: np.ndarray, n: int) -> np.ndarray:
