@@ -117,15 +117,16 @@ def test_non_finite_body_triggers_rollback_and_retry(monkeypatch):
     w.step_frame()
     before = w.body_poses()[1].copy()
     sub0 = w.last_frame_info()["substeps"]
-    # the first attempt of the next frame produces a NaN on the CPU path: roll back, halve dt
+    # the first attempt of the next frame produces a NaN in the free flight: roll back, halve dt
     real = w.rigid.integrate_free
     calls = []
 
     def poisoned(substeps, dt):
-        real(substeps, dt)
         if not calls:
-            w.rigid.arrays.x[1, 0] = np.nan
-            w.rigid._cpu_bad = 1
+            x = w.rigid.bx.numpy()
+            x[w.rigid.body_count, 0] = np.nan  # the first free body, behind the active ones
+            w.rigid.bx.assign(x)
+        real(substeps, dt)
         calls.append(substeps)
 
     monkeypatch.setattr(w.rigid, "integrate_free", poisoned)

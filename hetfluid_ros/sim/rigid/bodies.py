@@ -425,30 +425,23 @@ def contact_modes(sphere_start: wp.array(dtype=int), sphere_count: wp.array(dtyp
     alpha_out[k] = matvec_d(iw_inv, t)
 
 
-@wp.kernel
-def integrate_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v: wp.array(dtype=wp.vec3d),
-                     w: wp.array(dtype=wp.vec3d), force: wp.array(dtype=wp.vec3d), torque: wp.array(dtype=wp.vec3d),
-                     inv_mass: wp.array(dtype=wp.float64), inertia: wp.array(dtype=wp.mat33d),
-                     inv_inertia: wp.array(dtype=wp.mat33d), gravity: wp.vec3d, dt: wp.float64,
-                     integrator: int, speed_limit: wp.float64, bad_count: wp.array(dtype=int)):
-    """One body step (module docstring); the numpy twin is :func:`integrate_np`."""
-    k = wp.tid()
-    qk = q[k]
+@wp.func
+def step_body(xk: wp.vec3d, qk: wp.quatd, vk: wp.vec3d, wk: wp.vec3d, fk: wp.vec3d, tk: wp.vec3d,
+              inv_mass: wp.float64, inertia: wp.mat33d, inv_inertia: wp.mat33d, gravity: wp.vec3d,
+              dt: wp.float64, integrator: int):
+    """One body step (module docstring): (x, q, v, w, |q| before normalising) after dt."""
     r = quat_matrix_d(qk)
-    iw = sandwich_d(r, inertia[k])
-    iw_inv = sandwich_d(r, inv_inertia[k])
-    wk = w[k]
-    vk = v[k]
-    a = force[k] * inv_mass[k] + gravity
+    iw = sandwich_d(r, inertia)
+    iw_inv = sandwich_d(r, inv_inertia)
+    a = fk * inv_mass + gravity
     gyro = cross_d(wk, matvec_d(iw, wk))
-    alpha = matvec_d(iw_inv, torque[k] - gyro)
+    alpha = matvec_d(iw_inv, tk - gyro)
     v_new = vk + a * dt
     w_new = wk + alpha * dt
     wq = w_new
-    if integrator == 0:
-        x[k] = x[k] + v_new * dt
-    else:
-        x[k] = x[k] + vk * dt
+    x_new = xk + v_new * dt
+    if integrator != 0:
+        x_new = xk + vk * dt
         wq = wk
     qx = qk[0]
     qy = qk[1]
@@ -464,12 +457,56 @@ def integrate_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v
     nz = qz + h * dz
     nw = qw + h * dw
     norm = wp.sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
-    q[k] = wp.quatd(nx / norm, ny / norm, nz / norm, nw / norm)
-    v[k] = v_new
-    w[k] = w_new
-    xs = x[k]
-    check = xs[0] + xs[1] + xs[2] + v_new[0] + v_new[1] + v_new[2] + w_new[0] + w_new[1] + w_new[2] + norm
-    if not wp.isfinite(check) or wp.length(v_new) > speed_limit:
+    return x_new, wp.quatd(nx / norm, ny / norm, nz / norm, nw / norm), v_new, w_new, norm
+
+
+@wp.func
+def body_diverged(xs: wp.vec3d, v: wp.vec3d, w: wp.vec3d, norm: wp.float64, speed_limit: wp.float64):
+    check = xs[0] + xs[1] + xs[2] + v[0] + v[1] + v[2] + w[0] + w[1] + w[2] + norm
+    return not wp.isfinite(check) or wp.length(v) > speed_limit
+
+
+@wp.kernel
+def integrate_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v: wp.array(dtype=wp.vec3d),
+                     w: wp.array(dtype=wp.vec3d), force: wp.array(dtype=wp.vec3d), torque: wp.array(dtype=wp.vec3d),
+                     inv_mass: wp.array(dtype=wp.float64), inertia: wp.array(dtype=wp.mat33d),
+                     inv_inertia: wp.array(dtype=wp.mat33d), gravity: wp.vec3d, dt: wp.float64,
+                     integrator: int, speed_limit: wp.float64, bad_count: wp.array(dtype=int)):
+    """One body step (module docstring); the numpy twin is :func:`integrate_np`."""
+    k = wp.tid()
+    xn, qn, vn, wn, norm = step_body(x[k], q[k], v[k], w[k], force[k], torque[k], inv_mass[k], inertia[k],
+                                     inv_inertia[k], gravity, dt, integrator)
+    x[k] = xn
+    q[k] = qn
+    v[k] = vn
+    w[k] = wn
+    if body_diverged(xn, vn, wn, norm, speed_limit):
+        wp.atomic_add(bad_count, 0, 1)
+
+
+@wp.kernel
+def integrate_free_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v: wp.array(dtype=wp.vec3d),
+                          w: wp.array(dtype=wp.vec3d), first: int, inv_mass: wp.array(dtype=wp.float64),
+                          inertia: wp.array(dtype=wp.mat33d), inv_inertia: wp.array(dtype=wp.mat33d),
+                          gravity: wp.vec3d, dt: wp.float64, substeps: int, integrator: int,
+                          speed_limit: wp.float64, bad_count: wp.array(dtype=int)):
+    """``substeps`` force-free steps of the bodies from index ``first`` on, in one launch: the same
+    arithmetic as :func:`integrate_bodies` with zero force and torque (free flight)."""
+    k = first + wp.tid()
+    xk = x[k]
+    qk = q[k]
+    vk = v[k]
+    wk = w[k]
+    zero = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+    norm = wp.float64(1.0)
+    for _s in range(substeps):
+        xk, qk, vk, wk, norm = step_body(xk, qk, vk, wk, zero, zero, inv_mass[k], inertia[k], inv_inertia[k],
+                                         gravity, dt, integrator)
+    x[k] = xk
+    q[k] = qk
+    v[k] = vk
+    w[k] = wk
+    if body_diverged(xk, vk, wk, norm, speed_limit):
         wp.atomic_add(bad_count, 0, 1)
 
 

@@ -5,12 +5,13 @@ fluid CFL step by default) the CPU broad phase flags the dynamic bodies that may
 fluid, another body or static geometry during the window (world AABB of each body's oriented
 box, widened by 1.5x its free-flight travel over the window; the fluid occupancy padded by
 h + dx/2 plus 1.5x the fluid's travel; static contact points grouped into 2h cubes). Only
-flagged ("active") bodies are uploaded; their spheres (and, for the 'boundary' coupling, fluid
-samples) are hashed every substep and go through the narrow phase, the segmented force/torque reduction and the float64 integration
-kernel. The other awake bodies fly free: :meth:`integrate_free` integrates them with numpy
-after the substeps have been launched (so on CUDA this overlaps the queued GPU work), using the
-same arithmetic as the kernel. ``broad_phase='gpu_all'`` makes every awake body active; the
-trajectories are the same because a free body gets exactly zero contact force on the GPU.
+flagged ("active") bodies go through the narrow phase: their spheres (and, for the 'boundary'
+coupling, fluid samples) are hashed every contact substep, then the segmented force/torque
+reduction and the float64 integration kernel. The other awake bodies fly free: their poses ride
+along behind the active ones on the device, and :meth:`integrate_free` integrates them in one
+launch queued behind the window's substeps (the same step arithmetic with zero force; no numpy
+on the launch thread, no extra transfers). ``broad_phase='gpu_all'`` makes every awake body
+active; the trajectories are the same because a free body gets exactly zero contact force.
 
 Contact stiffness and step follow the body speeds (:meth:`RigidSolver.contact_stiffness`):
 each window, a touching body's k is raised from ``contact_stiffness`` so that its fastest
@@ -56,8 +57,8 @@ from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density
 from ..hashing import SpatialHash
 from .hydro import HydroWrench
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
-                     contact_modes, initial_state, integrate_bodies, integrate_np, quat_to_matrix_np, reduce_wrench, rotate_np,
-                     update_points)
+                     contact_modes, initial_state, integrate_bodies, integrate_free_bodies, quat_to_matrix_np,
+                     reduce_wrench, rotate_np, update_points)
 from .sleep import islands_to_sleep, wake_islands
 from .spawn import StaticClearance, overlapping_bodies
 from .spec import BodySpec
@@ -125,13 +126,13 @@ class RigidSolver:
             self.static_hash = SpatialHash(model.h, self.device)
         self.fluid_boundary = BoundarySet.from_model(model)
         self._reset_friction_history(0)
-        self._cpu_bad = 0
         self.dt = 1.0
         self._sample_forces_due = True
         self._uploaded = None  # (arrays, active ids) whose layout is on the device
         self.carve_pending: list = []  # bodies added since the last frame: fluid inside them is removed
         self._active = np.zeros(0, np.int64)
         self._free = np.zeros(0, np.int64)
+        self._resident = np.zeros(0, np.int64)  # active then free bodies: the device's body arrays
         self._flags = np.zeros(0, np.uint8)
         self.sphere_total = self.sample_total = 0
         self.info = {"active_bodies": 0, "cpu_bodies": 0, "sleeping_bodies": 0, "flagged_bodies": 0,
@@ -385,7 +386,6 @@ class RigidSolver:
         all_active: make every awake body active (as 'gpu_all'), e.g. for diagnostics.
         """
         a = self.pack()
-        self._cpu_bad = 0
         self.bad_count.zero_()
         n, cfg = a.n, self.config
         if n == 0:
@@ -486,21 +486,25 @@ class RigidSolver:
         self._active, self._free = active, free
         k = len(active)
         self.body_count = k
+        # the free bodies ride along behind the active ones: integrated on the device in one launch
+        resident = np.concatenate([active, free]) if len(free) else active
+        self._resident = resident
         last = self._uploaded
-        if last is None or last[0] is not a or not np.array_equal(last[1], active):
-            self._upload_layout(active)
-            self._uploaded = (a, active.copy())
-        self.bx = buf.put("bx", a.x[active], wp.vec3d)
-        self.bq = buf.put("bq", a.q[active], wp.quatd)
-        self.bv = buf.put("bv", a.v[active], wp.vec3d)
-        self.bw = buf.put("bw", a.w[active], wp.vec3d)
+        if last is None or last[0] is not a or not np.array_equal(last[1], resident) or last[2] != k:
+            self._upload_layout(active, resident)
+            self._uploaded = (a, resident.copy(), k)
+        self.bx = buf.put("bx", a.x[resident], wp.vec3d)
+        self.bq = buf.put("bq", a.q[resident], wp.quatd)
+        self.bv = buf.put("bv", a.v[resident], wp.vec3d)
+        self.bw = buf.put("bw", a.w[resident], wp.vec3d)
         self.b_stiffness = buf.put("b_stiffness", a.stiffness[active].astype(np.float32), float)
         self.any_separating = bool(a.separating[active].any())
         self.b_separating = buf.put("b_separating", a.separating[active].astype(np.int32), int)
         self.hydro.begin_window(buf, k)
 
-    def _upload_layout(self, active: np.ndarray) -> None:
-        """Per-body properties, sphere and sample layout of the active bodies, and work buffers."""
+    def _upload_layout(self, active: np.ndarray, resident: np.ndarray) -> None:
+        """Per-body properties, sphere and sample layout of the active bodies, and work buffers
+        (mass and inertia also for the free bodies that follow them in ``resident``)."""
         a, buf = self.arrays, self.buffers
         k = len(active)
         s_count = a.sphere_count[active]
@@ -510,9 +514,9 @@ class RigidSolver:
         b_idx = _ranges(a.sample_start[active], b_count)
         self.sphere_total, self.sample_total = len(s_idx), len(b_idx)
         i32 = np.int32
-        self.b_inv_mass = buf.put("b_inv_mass", a.inv_mass[active], wp.float64)
-        self.b_inertia = buf.put("b_inertia", a.inertia[active], wp.mat33d)
-        self.b_inv_inertia = buf.put("b_inv_inertia", a.inv_inertia[active], wp.mat33d)
+        self.b_inv_mass = buf.put("b_inv_mass", a.inv_mass[resident], wp.float64)
+        self.b_inertia = buf.put("b_inertia", a.inertia[resident], wp.mat33d)
+        self.b_inv_inertia = buf.put("b_inv_inertia", a.inv_inertia[resident], wp.mat33d)
         self.b_radius = buf.put("b_radius", a.radius[active].astype(np.float32), float)
         self.b_sphere_mass = buf.put("b_sphere_mass", a.sphere_mass[active].astype(np.float32), float)
         self.b_restitution = buf.put("b_restitution", a.restitution[active].astype(np.float32), float)
@@ -670,30 +674,25 @@ class RigidSolver:
                   [self.b_sphere_start, self.b_sphere_count, self.s_overlap_pairs, self.s_overlap_depth,
                    self.b_overlap_pairs, self.b_overlap_depth], device=d)
 
-    # -- CPU free flight and end of frame -------------------------------------------------------
+    # -- free flight and end of frame -------------------------------------------------------
     def integrate_free(self, substeps: int, dt: float) -> None:
-        """Free flight of the bodies that touch nothing (numpy, same arithmetic as the kernel)."""
-        ids = self._free
-        if len(ids) == 0:
+        """Free flight of the bodies that touch nothing: ``substeps`` steps of dt in one device
+        launch queued behind the window's substeps (the kernel's arithmetic with zero force, so
+        a body's trajectory does not depend on whether it flew free or went through the narrow phase)."""
+        n_free = len(self._free)
+        if n_free == 0:
             return
-        a = self.arrays
-        x, q, v, w = a.x[ids], a.q[ids], a.v[ids], a.w[ids]
-        zero = np.zeros_like(x)
-        inv_m, inertia, inv_i = a.inv_mass[ids], a.inertia[ids], a.inv_inertia[ids]
-        for _ in range(substeps):
-            integrate_np(x, q, v, w, zero, zero, inv_m, inertia, inv_i, self.gravity, dt, self.integrator)
-        a.x[ids], a.q[ids], a.v[ids], a.w[ids] = x, q, v, w
-        finite = np.isfinite(x).all(axis=1) & np.isfinite(v).all(axis=1) & np.isfinite(w).all(axis=1) \
-            & np.isfinite(q).all(axis=1)
-        fast = np.sqrt((v * v).sum(axis=1)) > self.speed_limit
-        self._cpu_bad = int((~finite | fast).sum())
+        wp.launch(integrate_free_bodies, n_free,
+                  [self.bx, self.bq, self.bv, self.bw, self.body_count, self.b_inv_mass, self.b_inertia,
+                   self.b_inv_inertia, wp.vec3d(*self.gravity), wp.float64(dt), int(substeps), self.integrator,
+                   wp.float64(self.speed_limit), self.bad_count], device=self.device)
 
     def finish_frame(self, frame_dt: float) -> int:
         """Copy the active bodies back to the host; returns the count of diverged bodies."""
-        bad = self._cpu_bad
-        if self.body_count:
-            bad += int(self.bad_count.numpy()[0])
-            a, ids = self.arrays, self._active
+        bad = 0
+        if len(self._resident):
+            bad = int(self.bad_count.numpy()[0])
+            a, ids = self.arrays, self._resident
             a.x[ids] = self.bx.numpy()
             a.q[ids] = self.bq.numpy()
             a.v[ids] = self.bv.numpy()
