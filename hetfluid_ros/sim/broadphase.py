@@ -147,6 +147,19 @@ class FluidOccupancy:
             raise ValueError("positions contain NaN/inf or lie too far from the origin for this cell_size")
         return cls(np.floor(scaled, out=scaled).astype(np.int64), cell_size, padding=padding, max_cells=max_cells)
 
+    @classmethod
+    def from_block(cls, origin, occupied, cell_size: float, *, padding: float = 0.0) -> FluidOccupancy:
+        """Occupancy from a dense bool block (3D) whose cell [0, 0, 0] is world cell ``origin``
+        ((3,) int) of size ``cell_size`` [m], e.g. marked on the device (:mod:`.occupancy`)."""
+        occupied = np.asarray(occupied, dtype=bool)
+        if occupied.ndim != 3:
+            raise ValueError(f"occupied must be a 3D block, got shape {occupied.shape}")
+        out = cls.__new__(cls)
+        out.cell_size = _positive(cell_size, "cell_size")
+        out.padding = _non_negative(padding, "padding")
+        out._set_block(np.asarray(origin, dtype=np.int64).reshape(3), occupied)
+        return out
+
     def _set_block(self, origin: np.ndarray, occupied: np.ndarray) -> None:
         """Store the occupancy block (3D bool) whose cell [0, 0, 0] is world cell ``origin``."""
         self.origin = origin

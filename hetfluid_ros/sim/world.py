@@ -270,7 +270,7 @@ class World:
         multi_rate = cfg.coupling != "dem" or not self.state.count
         total, fluid_total, dt_min, active_sum, bp_ms = 0, 0, math.inf, 0, 0.0
         for _ in range(windows):
-            fluid_x = self.state.x.numpy() if self.state.count else None
+            fluid_x = self.state.x if self.state.count else None  # occupancy marked on the device
             contact_dt = rigid.begin_frame(window, fluid_x, self._last_speed)
             if multi_rate:
                 fluid_steps = max(1, math.ceil(window / dt_fluid - 1e-9))
@@ -500,8 +500,7 @@ class World:
         """Recompute density, pressure and accelerations for the current positions (with bodies)."""
         self._sync_boundary()
         if self.rigid.arrays.n and self.state.count:
-            self.rigid.begin_frame(self.model.config.frame_dt, self.state.x.numpy(), self._last_speed,
-                                   all_active=True)
+            self.rigid.begin_frame(self.model.config.frame_dt, self.state.x, self._last_speed, all_active=True)
             self.rigid.pre_fluid(self.model.config.frame_dt)
             self.solver.evaluate(self.state, hooks=self.rigid)
         else:

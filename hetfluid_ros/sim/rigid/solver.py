@@ -55,6 +55,7 @@ from ..contact import (FRICTION_SLOTS, compute_sphere_contacts, count_body_overl
                        spring_normal_sums)
 from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
 from ..hashing import SpatialHash
+from ..occupancy import DeviceOccupancy
 from .hydro import HydroWrench
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
                      contact_modes, initial_state, integrate_bodies, integrate_free_bodies, quat_to_matrix_np,
@@ -117,6 +118,7 @@ class RigidSolver:
         self._dirty = False
         self._static_dirty = True
         self.broad = BroadPhase()
+        self.occupancy = DeviceOccupancy(self.device)
         self.buffers = _Buffers(self.device)
         self.hydro = HydroWrench(self.device)  # the fluid's wrench on each body (a measurement only)
         with wp.ScopedDevice(self.device):
@@ -382,7 +384,8 @@ class RigidSolver:
         """Broad phase and upload for one window of ``frame_dt`` [s]; returns the contact
         time-step limit [s] (inf if no body may touch a body or static geometry).
 
-        fluid_positions: (n,3) host copy of the fluid [m] or None; fluid_speed: its max [m/s];
+        fluid_positions: the fluid [m], (n,3) on the device (wp.array: occupancy marked there) or
+        the host, or None; fluid_speed: its max [m/s];
         all_active: make every awake body active (as 'gpu_all'), e.g. for diagnostics.
         """
         a = self.pack()
@@ -403,7 +406,10 @@ class RigidSolver:
         occupancy = None
         if fluid_positions is not None and len(fluid_positions):
             pad = self.model.h + 0.5 * cfg.spacing + 1.5 * fluid_speed * frame_dt
-            occupancy = FluidOccupancy.from_positions(fluid_positions, 2.0 * self.model.h, padding=pad)
+            if isinstance(fluid_positions, wp.array):  # marked on the device: only the cell block comes back
+                occupancy = self.occupancy.build(fluid_positions, 2.0 * self.model.h, padding=pad)
+            else:
+                occupancy = FluidOccupancy.from_positions(fluid_positions, 2.0 * self.model.h, padding=pad)
         res = self.broad.run(box_lo - margin, box_hi + margin, occupancy, self.static_lo, self.static_hi,
                              a.sphere_count, awake=~a.asleep)
         woken = wake_islands(a.asleep, a.island, res.flags != 0)
