@@ -21,8 +21,12 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <!-- optional at run time: the simulation_interfaces services are served when it imports -->
+  <!-- optional at run time: each is used when it imports (simulation_interfaces: the standard
+       simulation services; tf2_msgs: /tf is published, not only recorded; matplotlib: figures
+       with the full annotations instead of the built-in drawing) -->
   <exec_depend>simulation_interfaces</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <!-- launch/hetfluid.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
@@ -30,7 +34,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-trimesh-pip</exec_depend>
   <!-- no rosdep keys, so pip installs them (`pip install .`, or `make`): warp-lang (NVIDIA Warp),
-       mcap, zstandard (MCAP chunk compression), charset-normalizer (trimesh's text-mesh sniffing) -->
+       mcap (with lz4), zstandard (MCAP chunk compression), charset-normalizer (trimesh's text-mesh sniffing) -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
