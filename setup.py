@@ -14,6 +14,9 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/msg_docs", glob("msg_docs/*.md")),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),  # --params-file
+        ("share/" + PACKAGE + "/rviz", glob("rviz/*.rviz")),
+        ("share/" + PACKAGE + "/foxglove", glob("foxglove/*.json")),
         ("share/" + PACKAGE + "/bags", glob("bags/*.mcap")),
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
     ],

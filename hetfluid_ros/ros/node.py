@@ -474,15 +474,15 @@ class HetfluidNode(Node):
     def _status_tick(self) -> None:
         """Executor thread: while one frame takes longer than the status period, say so on time."""
         since = self._in_step_since
-        if since is None or not self._status_due():
-            return
+        if since is None or self.paused or not self._status_due():
+            return  # (a pause takes effect after the frame: the simulation thread reports it then)
         self._publish_status(self._last_rates, f"running; frame {self.runner.frame_index + 1} in progress for "
-                                               f"{time.perf_counter() - since:.1f} s")
+                                               f"{time.perf_counter() - since:.1f} s", stepping=True)
 
-    def _publish_status(self, rates: dict, message: str, level: str | None = None) -> None:
+    def _publish_status(self, rates: dict, message: str, level: str | None = None, stepping: bool = False) -> None:
         if level is None:
             level = "error" if self.error else "ok"
-        extra = {"paused": self.paused, "real_time_factor_target": self.real_time_factor,
+        extra = {"paused": self.paused and not stepping, "real_time_factor_target": self.real_time_factor,
                  "clouds_dropped": self._clouds.dropped}
         if self._clouds.error:
             extra["cloud_error"] = self._clouds.error
@@ -524,7 +524,12 @@ class HetfluidNode(Node):
 
 
 def main(args=None) -> int:
-    """``ros2 run hetfluid_ros hetfluid_node [--ros-args -p scene:=dam_break ...]``."""
+    """``ros2 run hetfluid_ros hetfluid_node [--ros-args -p scene:=dam_break ...]``; ``--help`` lists the parameters."""
+    argv = sys.argv[1:] if args is None else list(args)[1:]
+    own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv  # ours: before --ros-args
+    if "-h" in own or "--help" in own:
+        print(P.help_text(), end="")
+        return 0
     stop = threading.Event()
 
     def on_signal(signum, _frame):

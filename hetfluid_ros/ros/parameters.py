@@ -48,8 +48,8 @@ NODE_PARAMS = (
     ParamDef("frame_id", "world", "frame of every output and of every accepted input pose", read_only=True),
     ParamDef("publish.cloud_rate", 30.0, "~/fluid/points rate in simulated time (0 = off; capped at the frame rate)",
              "Hz", 0.0, 1000.0),
-    ParamDef("publish.poses_rate", 60.0, "~/bodies/poses and ~/bodies/markers rate in simulated time "
-             "(0 = off; capped at the frame rate)", "Hz", 0.0, 1000.0),
+    ParamDef("publish.poses_rate", 60.0, "~/bodies/poses, ~/bodies/markers, /tf, ~/bodies/odometry and "
+             "~/bodies/wrenches rate in simulated time (0 = off; capped at the frame rate)", "Hz", 0.0, 1000.0),
     ParamDef("publish.status_rate", 2.0, "~/status rate in wall time (request results are published at once)",
              "Hz", 0.01, 100.0),
     ParamDef("publish.rigid_points", False, "also publish ~/rigid/points (rigid sphere centres) at the cloud rate"),
@@ -175,3 +175,44 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
         return [jsonable(v) for v in value]
     return value
+
+
+PARAMS_FILE_HEADER = """\
+# hetfluid node parameters, for --params-file (ros2 run hetfluid_ros hetfluid_node --ros-args --params-file F,
+# or ros2 launch hetfluid_ros hetfluid.launch.py params_file:=F). The values are the defaults; msg_docs/parameters.md
+# describes each one (hetfluid_node --help lists them too). Solver parameters (solver.*, broad_phase) default to
+# the scene's values; add one to override it, e.g. solver.spacing: 0.02
+# Generated: python -c "from hetfluid_ros.ros.parameters import params_file_text; print(params_file_text(), end='')"
+"""
+
+
+def params_file_text() -> str:
+    """The shipped ``config/hetfluid.params.yaml``: every node parameter at its default, with its description."""
+    lines = [PARAMS_FILE_HEADER.rstrip("\n"), "/**:", "  ros__parameters:"]
+    for d in NODE_PARAMS:
+        v = d.default
+        text = ("true" if v else "false") if isinstance(v, bool) else f'"{v}"' if isinstance(v, str) else repr(v)
+        lines.append(f"    {d.name}: {text}  # {d.description}{f' [{d.unit}]' if d.unit else ''}")
+    return "\n".join(lines) + "\n"
+
+
+def help_text(solver_rows=None) -> str:
+    """``hetfluid_node --help``: how to start it, then every parameter with its default, unit and meaning."""
+    rows = parameter_table() if solver_rows is None else solver_rows
+    out = ["usage: hetfluid_node [--ros-args -p NAME:=VALUE ... | --params-file FILE]",
+           "       ros2 launch hetfluid_ros hetfluid.launch.py [scene:=NAME] [params_file:=FILE] [rviz:=true]",
+           "",
+           "The hetfluid node: SPH fluid and rigid bodies (NVIDIA Warp) as a ROS 2 service. Topics and services:",
+           "msg_docs/README.md; parameters: msg_docs/parameters.md; a parameter file: config/hetfluid.params.yaml.",
+           "",
+           "node parameters (name, default, unit: meaning; * = read-only once running):"]
+    for d in NODE_PARAMS:
+        unit = f" [{d.unit}]" if d.unit else ""
+        out.append(f"  {d.name}{'*' if d.read_only else ''} = {d.default!r}{unit}: {d.description}")
+    out += ["", "solver parameters (read-only; defaults shown are the built-in ones, a scene sets its own):"]
+    for row in rows:
+        name = row["name"] if row["name"] in SOLVER_TOP_LEVEL else SOLVER_PREFIX + row["name"]
+        unit = f" [{row['unit']}]" if row["unit"] else ""
+        choices = f" (one of: {', '.join(row['choices'])})" if row["choices"] else ""
+        out.append(f"  {name} = {row['default']!r}{unit}: {row['description']}{choices}")
+    return "\n".join(out) + "\n"
