@@ -20,23 +20,20 @@ from hetfluid_ros.sim.rigid import (
     spheres_from_sphere,
 )
 
-MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+MESHES = Path(__file__).resolve().parents[1] / "hetfluid_ros" / "sim" / "scenes" / "meshes"  # shipped: never skipped
 TEAPOT_HEIGHT = 1.58  # [m], extent along +y of teapot.obj
 TEAPOT_CAVITY_POINT = (0.0, 0.2, 0.0)  # inside the pot, between walls at x = +-0.82 [m]
 TEAPOT_HANDLE_HOLE_POINT = (-1.05, 0.4, 0.0)  # between handle (x < -1.28) and body (x > -0.83) [m]
 DENSITY = 1000.0  # [kg/m^3]
 
 
-def shared_mesh(name: str) -> trimesh.Trimesh:
-    path = MESHES / name
-    if not path.exists():
-        pytest.skip(f"shared mesh {path} not present")
-    return trimesh.load(path, force="mesh")
+def shipped_mesh(name: str) -> trimesh.Trimesh:
+    return trimesh.load(MESHES / name, force="mesh")
 
 
 @pytest.fixture(scope="module")
 def teapot():
-    return shared_mesh("teapot.obj")
+    return shipped_mesh("teapot.obj")
 
 
 def covers(spheres, point) -> bool:
@@ -185,13 +182,13 @@ def test_teapot_paper_count_and_speed(teapot):
 
 @pytest.mark.parametrize("fraction, tolerance", [(0.05, 0.10), (0.025, 0.02)])
 def test_bunny_volume(fraction, tolerance):
-    bunny = shared_mesh("bunny_lowres.obj")
+    bunny = shipped_mesh("bunny_lowres.obj")
     spheres = spheres_from_mesh(bunny, fraction * bunny.extents[1], DENSITY)
     assert spheres.volume == pytest.approx(bunny.volume, rel=tolerance)
 
 
 def test_open_newell_teapot_is_filled_robustly(teapot):
-    newell = shared_mesh("teapot_newell_original.obj")
+    newell = shipped_mesh("teapot_newell_original.obj")
     assert not newell.is_watertight
     factor = TEAPOT_HEIGHT / newell.extents[1]
     spheres = spheres_from_mesh(newell, 0.025, DENSITY, scale=factor)

@@ -143,6 +143,19 @@ def test_offline_sim_recording_resimulates(tmp_path):
     assert r.returncode == 0 and "identical" in r.stdout, r.stdout + r.stderr
 
 
+def test_tf_is_recorded_and_republished_only_where_tf2_msgs_exists(live):
+    from hetfluid_ros.io import tf_message
+
+    tfs = [m.message for m in mcap_read.iter_messages(live["mcap"], ["/tf"])]
+    assert tfs and all(t.header.frame_id == "world" for m in tfs for t in m.transforms)
+    r = subprocess.run([sys.executable, "-m", "hetfluid_ros.cli.replay", str(live["mcap"]), "--topics", "/tf",
+                        "--wait", "0", "--quiet"], capture_output=True, text=True, timeout=120)
+    if tf_message.HAVE_TF2_MSGS:
+        assert r.returncode == 0, r.stderr
+    else:  # said, not crashed: nothing else was asked for
+        assert r.returncode == 1 and "not republishing /tf: tf2_msgs is not installed" in r.stderr, r.stderr
+
+
 def test_republish_at_recorded_pace(live):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)

@@ -30,7 +30,7 @@ RADIUS_FRACTIONS = (0.2, 0.1, 0.05, 0.025, 0.0125, 0.00625)  # radius / mesh hei
 PAPER_COUNT_SEARCH = np.geomspace(0.07, 0.16, 181)  # radius / height scanned for 76 spheres
 REFERENCE_FRACTION = 1.0 / 512.0  # radius / height of the fine lattice: teapot enclosed volume
 ROTATION_SEEDS = (1, 2, 3)  # random orientations for the hidden-pocket check, at twice REFERENCE_FRACTION
-DEFAULT_MESHES = Path(__file__).resolve().parents[3] / "shared" / "meshes"
+DEFAULT_MESHES = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "meshes"  # shipped with the package
 UP_AXIS = 1  # both meshes are +y up; "height" is their extent along y
 
 
@@ -215,7 +215,7 @@ volume of the watertight teapot, whose lid was resized by its authors, so a few 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", metavar="FILE", help="also write the Markdown report to FILE")
-    parser.add_argument("--meshes", type=Path, default=DEFAULT_MESHES, help="folder with the shared meshes")
+    parser.add_argument("--meshes", type=Path, default=DEFAULT_MESHES, help="folder with the meshes (default: the ones shipped with the package)")
     args = parser.parse_args(argv)
     report = build_report(args.meshes)
     print(report)

@@ -348,7 +348,7 @@ def republish(path, rate: float = 1.0, inputs_only: bool = False, topics=None, w
     chosen = {t for t in chosen if infos[t].message_count > 0}
     from ..io import tf_message
     unpublishable = {t for t in chosen if infos[t].type_name == tf_message.TYPE_NAME and not tf_message.HAVE_TF2_MSGS}
-    if unpublishable and not quiet:
+    if unpublishable:  # a warning, also with --quiet
         print(f"hetfluid-replay: not republishing {', '.join(sorted(unpublishable))}: tf2_msgs is not installed "
               "(a ROS install has it)", file=sys.stderr)
     chosen -= unpublishable
