@@ -55,6 +55,7 @@ from ..contact import (FRICTION_SLOTS, compute_sphere_contacts, count_body_overl
                        spring_normal_sums)
 from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
 from ..hashing import SpatialHash
+from ..launches import LaunchCache
 from ..occupancy import DeviceOccupancy
 from .hydro import HydroWrench
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
@@ -119,6 +120,9 @@ class RigidSolver:
         self._static_dirty = True
         self.broad = BroadPhase()
         self.occupancy = DeviceOccupancy(self.device)
+        self.launches = LaunchCache(self.device)  # the window's substep launches, replayed
+        self._gravity_d = wp.vec3d(*self.gravity)
+        self._f64: dict = {}  # float -> wp.float64, so replays see the same argument object
         self.buffers = _Buffers(self.device)
         self.hydro = HydroWrench(self.device)  # the fluid's wrench on each body (a measurement only)
         with wp.ScopedDevice(self.device):
@@ -507,6 +511,8 @@ class RigidSolver:
         self.any_separating = bool(a.separating[active].any())
         self.b_separating = buf.put("b_separating", a.separating[active].astype(np.int32), int)
         self.hydro.begin_window(buf, k)
+        self.launches.clear()  # buffers may have been reallocated
+        self._f64.clear()
 
     def _upload_layout(self, active: np.ndarray, resident: np.ndarray) -> None:
         """Per-body properties, sphere and sample layout of the active bodies, and work buffers
@@ -561,24 +567,28 @@ class RigidSolver:
         self.rigid_reach = float(a.radius[active].max(initial=0.0))
 
     # -- per substep (GPU) ----------------------------------------------------------------------
+    def _d(self, value: float):
+        """wp.float64(value), one object per value and window (replayed launches compare by identity)."""
+        out = self._f64.get(value)
+        if out is None:
+            out = self._f64[value] = wp.float64(value)
+        return out
+
     def pre_fluid(self, dt: float) -> None:
         """World positions of the active spheres and samples; rebuild their hash tables (once per fluid step)."""
-        d = self.device
         self.dt = dt
         self.advance_points()
         if self.sample_total:
-            wp.launch(update_points, self.sample_total, [self.bx, self.bq, self.bv, self.bw, self.p_body,
-                                                         self.p_local, self.px, self.pv, self.pw, self.p_lever],
-                      device=d)
+            self.launches.launch("update_samples", update_points, self.sample_total, [self.bx, self.bq, self.bv,
+                                 self.bw, self.p_body, self.p_local, self.px, self.pv, self.pw, self.p_lever])
             self.sample_hash.build(self.px)
         self._sample_forces_due = True
 
     def advance_points(self) -> None:
         """World positions of the active spheres and their hash table, for the next contact substep."""
         if self.sphere_total:
-            wp.launch(update_points, self.sphere_total, [self.bx, self.bq, self.bv, self.bw, self.s_body,
-                                                         self.s_local, self.sx, self.sv, self.sw, self.s_lever],
-                      device=self.device)
+            self.launches.launch("update_spheres", update_points, self.sphere_total, [self.bx, self.bq, self.bv,
+                                 self.bw, self.s_body, self.s_local, self.sx, self.sv, self.sw, self.s_lever])
             self.rigid_hash.build(self.sx)
 
     def fluid_density(self, fluid, state) -> None:
@@ -588,24 +598,24 @@ class RigidSolver:
             fluid.add_moving_density_rate(state, self.sample_hash.id, self.px, self.pv, self.p_psi)
         elif self.sample_total:
             m = self.model
-            wp.launch(add_sample_density, state.count,
-                      [fluid.fluid_hash.id, state.x, self.sample_hash.id, self.px, self.p_psi, m.h, m.density_scale, m.rest_density,
-                       m.eos, fluid.stiffness, self.config.tait_gamma, state.rho, state.p], device=self.device)
+            self.launches.launch("add_sample_density", add_sample_density, state.count, [fluid.fluid_hash.id,
+                                 state.x, self.sample_hash.id, self.px, self.p_psi, m.h, m.density_scale,
+                                 m.rest_density, m.eos, fluid.stiffness, self.config.tait_gamma, state.rho, state.p])
 
     def fluid_accel(self, fluid, state) -> None:
         """Hook of FluidSolver.evaluate: the bodies' push on the fluid."""
         m, cfg = self.model, self.config
         if self.sample_total:
-            wp.launch(add_sample_accel, state.count,
-                      [fluid.fluid_hash.id, state.x, state.v, state.rho, state.p, self.sample_hash.id, self.px,
-                       self.pv, self.p_psi, m.particle_mass, cfg.viscosity, m.h, m.gradient_correction,
-                       fluid.contact_range, fluid.contact_k, fluid.contact_c, state.a], device=self.device)
+            self.launches.launch("add_sample_accel", add_sample_accel, state.count, [fluid.fluid_hash.id, state.x,
+                                 state.v, state.rho, state.p, self.sample_hash.id, self.px, self.pv, self.p_psi,
+                                 m.particle_mass, cfg.viscosity, m.h, m.gradient_correction, fluid.contact_range,
+                                 fluid.contact_k, fluid.contact_c, state.a])
         if cfg.coupling == "dem" and self.sphere_total:
-            wp.launch(add_dem_fluid_accel, state.count,
-                      [fluid.fluid_hash.id, state.x, state.v, self.rigid_hash.id, self.sx, self.sv, self.s_body,
-                       self.sw, self.b_radius, self.b_sphere_mass, self.b_restitution, self.rigid_reach,
-                       0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, cfg.max_separation_speed,
-                       1.0 / self.dt, state.a], device=self.device)
+            self.launches.launch("add_dem_fluid_accel", add_dem_fluid_accel, state.count, [fluid.fluid_hash.id,
+                                 state.x, state.v, self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw,
+                                 self.b_radius, self.b_sphere_mass, self.b_restitution, self.rigid_reach,
+                                 0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, cfg.max_separation_speed,
+                                 1.0 / self.dt, state.a])
 
     def post_fluid(self, fluid, state, dt: float) -> None:
         """One contact substep of dt: contact and coupling forces, per-body reduction, integration of
@@ -613,7 +623,7 @@ class RigidSolver:
         after :meth:`pre_fluid` and held over the fluid step's other contact substeps."""
         if self.body_count == 0:
             return
-        m, cfg, d = self.model, self.config, self.device
+        m, cfg = self.model, self.config
         has_fluid = state is not None and state.count > 0
         if self.sphere_total:
             dem_fluid = 1 if (cfg.coupling == "dem" and has_fluid) else 0
@@ -624,61 +634,61 @@ class RigidSolver:
             if self.any_separating:
                 self._count_overlaps()
             static_grid = self.static_hash.id if has_static else self.rigid_hash.id
-            wp.launch(spring_normal_sums, self.sphere_total,
-                      [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_stiffness,
-                       self.b_mass, self.b_separating, self.rigid_reach, static_grid, self.static_x, self.static_r,
-                       has_static, self.static_reach, self.s_global, self.slot_key, self.slot_stamp,
-                       self.slot_touch_k, IMPACT_OVERLAP, self.contact_step, self.s_spring], device=d)
-            wp.launch(contact_modes, self.body_count,
-                      [self.b_sphere_start, self.b_sphere_count, self.s_spring, self.s_lever, self.bq, self.b_inv_mass,
-                       self.b_inv_inertia, self.b_acc, self.b_alpha], device=d)
-            wp.launch(compute_sphere_contacts, self.sphere_total,
-                      [self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_sphere_mass,
-                       self.b_restitution, self.b_friction, self.b_stiffness, self.b_mass, self.b_point_mass,
-                       self.b_separating, self.b_overlap_pairs, self.b_inv_mass, self.b_acc, self.b_alpha,
-                       self.s_lever, self.rigid_reach, cfg.max_separation_speed, 1.0 / dt,
-                       static_grid, self.static_x, self.static_r,
-                       has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing, m.particle_mass,
-                       self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp, self.slot_stretch,
-                       self.slot_touch_k, IMPACT_OVERLAP, self.contact_step, self.s_force, self.s_torque], device=d)
+            self.launches.launch("spring_normal_sums", spring_normal_sums, self.sphere_total, [self.rigid_hash.id,
+                                 self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_stiffness,
+                                 self.b_mass, self.b_separating, self.rigid_reach, static_grid, self.static_x,
+                                 self.static_r, has_static, self.static_reach, self.s_global, self.slot_key,
+                                 self.slot_stamp, self.slot_touch_k, IMPACT_OVERLAP, self.contact_step,
+                                 self.s_spring])
+            self.launches.launch("contact_modes", contact_modes, self.body_count, [self.b_sphere_start,
+                                 self.b_sphere_count, self.s_spring, self.s_lever, self.bq, self.b_inv_mass,
+                                 self.b_inv_inertia, self.b_acc, self.b_alpha])
+            self.launches.launch("compute_sphere_contacts", compute_sphere_contacts, self.sphere_total, [
+                                 self.rigid_hash.id, self.sx, self.sv, self.s_body, self.sw, self.b_radius,
+                                 self.b_sphere_mass, self.b_restitution, self.b_friction, self.b_stiffness,
+                                 self.b_mass, self.b_point_mass, self.b_separating, self.b_overlap_pairs,
+                                 self.b_inv_mass, self.b_acc, self.b_alpha, self.s_lever, self.rigid_reach,
+                                 cfg.max_separation_speed, 1.0 / dt, static_grid, self.static_x, self.static_r,
+                                 has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing,
+                                 m.particle_mass, self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp,
+                                 self.slot_stretch, self.slot_touch_k, IMPACT_OVERLAP, self.contact_step,
+                                 self.s_force, self.s_torque])
             self.contact_step += 1
             if dem_fluid:
                 self.hydro.add_spheres(self, fluid, state, dt)
         if self.sample_total and self._sample_forces_due:  # the fluid's push: once per fluid step, then held
             self._sample_forces_due = False
             if has_fluid:
-                wp.launch(compute_sample_forces, self.sample_total,
-                          [fluid.fluid_hash.id, state.x, state.v, state.rho, state.p, self.px, self.pv, self.p_psi,
-                           m.particle_mass, cfg.viscosity, m.h, m.gradient_correction, fluid.contact_range,
-                           fluid.contact_k, fluid.contact_c, self.p_force], device=d)
+                self.launches.launch("compute_sample_forces", compute_sample_forces, self.sample_total, [
+                                     fluid.fluid_hash.id, state.x, state.v, state.rho, state.p, self.px, self.pv,
+                                     self.p_psi, m.particle_mass, cfg.viscosity, m.h, m.gradient_correction,
+                                     fluid.contact_range, fluid.contact_k, fluid.contact_c, self.p_force])
                 self.hydro.add_samples(self, self.dt)  # held over the fluid step: its impulse is F dt_fluid
             else:
                 self.p_force.zero_()
-        wp.launch(reduce_wrench, self.body_count,
-                  [self.b_sphere_start, self.b_sphere_count, self.s_force, self.s_torque, self.s_lever,
-                   self.b_sample_start, self.b_sample_count, self.p_force, self.p_lever, self.b_force, self.b_torque],
-                  device=d)
+        self.launches.launch("reduce_wrench", reduce_wrench, self.body_count, [self.b_sphere_start,
+                             self.b_sphere_count, self.s_force, self.s_torque, self.s_lever, self.b_sample_start,
+                             self.b_sample_count, self.p_force, self.p_lever, self.b_force, self.b_torque])
         if self.any_separating:
             wp.copy(self.bv_start, self.bv)
             wp.copy(self.bw_start, self.bw)
-        wp.launch(integrate_bodies, self.body_count,
-                  [self.bx, self.bq, self.bv, self.bw, self.b_force, self.b_torque, self.b_inv_mass, self.b_inertia,
-                   self.b_inv_inertia, wp.vec3d(*self.gravity), wp.float64(dt), self.integrator,
-                   wp.float64(self.speed_limit), self.bad_count], device=d)
+        self.launches.launch("integrate_bodies", integrate_bodies, self.body_count, [self.bx, self.bq, self.bv,
+                             self.bw, self.b_force, self.b_torque, self.b_inv_mass, self.b_inertia,
+                             self.b_inv_inertia, self._gravity_d, self._d(dt), self.integrator,
+                             self._d(self.speed_limit), self.bad_count])
         if self.any_separating:
-            wp.launch(cap_separating_bodies, self.body_count,
-                      [self.bv, self.bw, self.bv_start, self.bw_start, self.b_separating, self.b_spin_cap,
-                       wp.float64(cfg.max_separation_speed), wp.vec3d(*self.gravity), wp.float64(dt)], device=d)
+            self.launches.launch("cap_separating_bodies", cap_separating_bodies, self.body_count, [self.bv, self.bw,
+                                 self.bv_start, self.bw_start, self.b_separating, self.b_spin_cap,
+                                 self._d(cfg.max_separation_speed), self._gravity_d, self._d(dt)])
 
     def _count_overlaps(self) -> None:
         """Overlapping sphere pairs with other bodies, and the deepest overlap, per active body."""
-        d = self.device
-        wp.launch(count_body_overlaps, self.sphere_total,
-                  [self.rigid_hash.id, self.sx, self.s_body, self.b_radius, self.rigid_reach,
-                   self.s_overlap_pairs, self.s_overlap_depth], device=d)
-        wp.launch(reduce_body_overlaps, self.body_count,
-                  [self.b_sphere_start, self.b_sphere_count, self.s_overlap_pairs, self.s_overlap_depth,
-                   self.b_overlap_pairs, self.b_overlap_depth], device=d)
+        self.launches.launch("count_body_overlaps", count_body_overlaps, self.sphere_total, [self.rigid_hash.id,
+                             self.sx, self.s_body, self.b_radius, self.rigid_reach, self.s_overlap_pairs,
+                             self.s_overlap_depth])
+        self.launches.launch("reduce_body_overlaps", reduce_body_overlaps, self.body_count, [self.b_sphere_start,
+                             self.b_sphere_count, self.s_overlap_pairs, self.s_overlap_depth, self.b_overlap_pairs,
+                             self.b_overlap_depth])
 
     # -- free flight and end of frame -------------------------------------------------------
     def integrate_free(self, substeps: int, dt: float) -> None:
