@@ -11,6 +11,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import UInt32
 from std_srvs.srv import SetBool, Trigger
 
 from hetfluid_ros.io import convert
@@ -181,6 +182,31 @@ def test_status_keeps_its_wall_clock_rate_while_a_frame_is_slow(running):
     during = [s.message for a in got["status"][n:] for s in a.status if s.name == "hetfluid: simulation"]
     assert sum("in progress" in m for m in during) >= 3, during
     del world.step_frame
+
+
+def test_step_frames_topic_steps_n_frames_while_paused(running):
+    """~/step_frames: StepSimulation(N) without simulation_interfaces; the result is a ~/status entry."""
+    node, client, ex, got, wait_for = running
+    wait_for(lambda: _sim(got), "a first status")
+    pub = client.create_publisher(UInt32, "/hetfluid/step_frames", QoSProfile(depth=10))
+    wait_for(lambda: pub.get_subscription_count() > 0, "the node's ~/step_frames subscription")
+
+    def results():
+        return [convert.diagnostic_values(s) for a in got["status"] for s in a.status
+                if s.name.startswith("hetfluid: request step")]
+    pub.publish(UInt32(data=2))  # running: refused
+    wait_for(lambda: results(), "a refusal")
+    assert results()[-1]["accepted"] == "false" and "not paused" in results()[-1]["reason"]
+    node.set_paused(True)
+    time.sleep(0.2)  # a frame in flight finishes
+    frame = node.runner.frame_index
+    pub.publish(UInt32(data=5))
+    wait_for(lambda: len(results()) == 2, "the steps' result")
+    r = results()[-1]
+    assert r["accepted"] == "true" and "stepped 5 frames" in r["reason"], r
+    assert int(r["frame"]) == frame + 5 == node.runner.frame_index
+    time.sleep(0.2)
+    assert node.runner.frame_index == frame + 5  # and stays paused
 
 
 def test_the_cloud_queue_drops_the_oldest_cloud_and_never_blocks():

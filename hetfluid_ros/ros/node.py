@@ -39,7 +39,7 @@ from geometry_msgs.msg import PoseArray, WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Empty
+from std_msgs.msg import Empty, UInt32
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -86,6 +86,7 @@ class _Steps:
     results: list = field(default_factory=list)
     taken: int = 0
     on_step: object = None  # called on the simulation thread after each frame: on_step(taken, count)
+    on_done: object = None  # called once with (success, message) when done or failed
 
 
 class HetfluidNode(Node):
@@ -144,6 +145,7 @@ class HetfluidNode(Node):
                                              REQUEST_TOPICS[SET_STATE][2])
         self.topics[SPAWN], self.topics[FLUID_ADD] = sub_spawn.topic_name, sub_fluid.topic_name
         self.topics[SET_STATE] = sub_state.topic_name
+        self.create_subscription(UInt32, "~/step_frames", self._on_step_frames, REQUEST_TOPICS[SET_STATE][2])
         srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
         self.create_service(Trigger, "~/step", self._on_step)
@@ -271,8 +273,7 @@ class HetfluidNode(Node):
             if not self.paused:
                 self._step_requests.clear()
         for cmd in stale:
-            cmd.results[:] = [False, "resumed before the steps were taken"]
-            cmd.done.set()
+            self._finish_steps(cmd, False, "resumed before the steps were taken")
         self._wake.set()
         return was
 
@@ -287,22 +288,48 @@ class HetfluidNode(Node):
         response.success, response.message = self.step_frames(1)
         return response
 
-    def step_frames(self, count: int, on_step=None) -> tuple[bool, str]:
-        """Step ``count`` frames while paused (queued requests are applied first); blocks until they
-        are done. Fails at once when not paused; gives up when no frame completes for
-        SERVICE_TIMEOUT_S. ``on_step(taken, count)`` runs on the simulation thread after each frame."""
+    def queue_steps(self, count: int, on_step=None, on_done=None) -> _Steps | str:
+        """Queue ``count`` frames while paused (queued requests are applied first); returns the
+        request, or why not (not paused). ``on_step(taken, count)`` runs on the simulation thread
+        after each frame, ``on_done(success, message)`` once at the end."""
         with self._lock:
             if not self.paused:
-                return False, "not paused: pause first (~/pause with data=true, or SetSimulationState PAUSED)"
-            cmd = _Steps(int(count), on_step=on_step)
+                return "not paused: pause first (~/pause with data=true, or SetSimulationState PAUSED)"
+            cmd = _Steps(int(count), on_step=on_step, on_done=on_done)
             self._step_requests.append(cmd)
         self._wake.set()
+        return cmd
+
+    def step_frames(self, count: int, on_step=None) -> tuple[bool, str]:
+        """:meth:`queue_steps` and wait until the frames are done; gives up when no frame completes
+        for SERVICE_TIMEOUT_S."""
+        cmd = self.queue_steps(count, on_step)
+        if isinstance(cmd, str):
+            return False, cmd
         taken = -1
         while not cmd.done.wait(SERVICE_TIMEOUT_S):
             if cmd.taken == taken:
                 return False, f"timed out waiting for the simulation thread ({cmd.taken} of {count} frames taken)"
             taken = cmd.taken
         return bool(cmd.results and cmd.results[0]), cmd.results[1] if len(cmd.results) > 1 else ""
+
+    def _on_step_frames(self, msg) -> None:
+        """``~/step_frames`` (std_msgs/UInt32): N frames while paused; the result goes to ~/status."""
+        n = int(msg.data)
+
+        def done(ok, message):  # on the simulation thread, like every request's status
+            self._enqueue(CALL, lambda: self._step_status(n, ok, message))
+        cmd = self.queue_steps(n, on_done=done) if n >= 1 else "data must be at least 1 frame"
+        if isinstance(cmd, str):
+            done(False, cmd)
+
+    def _step_status(self, n: int, ok: bool, message: str) -> None:
+        r = self.runner
+        values = {"request": "step", "frames": n, "accepted": ok, "reason": message, "frame": r.frame_index,
+                  "sim_time": r.sim_time}
+        status = convert.diagnostic_status(f"hetfluid: request step {n}", "ok" if ok else "error",
+                                           ("accepted: " if ok else "rejected: ") + message, values)
+        self._emit("status", convert.diagnostic_array(r.stamp_ns, [status]))
 
     def call_on_sim_thread(self, fn, timeout: float = SERVICE_TIMEOUT_S):
         """Run ``fn()`` on the simulation thread at the next frame boundary (also while paused or
@@ -391,6 +418,8 @@ class HetfluidNode(Node):
                 self._step_requests.remove(cmd)
         cmd.results[:] = [ok, message]
         cmd.done.set()
+        if cmd.on_done is not None:
+            cmd.on_done(ok, message)
 
     def _pace(self, wall0: float, sim0: float) -> tuple[float, float]:
         rtf = self.real_time_factor
@@ -418,7 +447,8 @@ class HetfluidNode(Node):
                     cmd.results = [True, cmd.msg()]
                 except Exception as exc:  # handed back to the caller's thread
                     cmd.results = [False, exc]
-                cmd.done.set()
+                if cmd.done is not None:
+                    cmd.done.set()
                 continue
             stamp = runner.next_request_stamp_ns()
             cmd.results = runner.apply(cmd.kind, cmd.msg)
