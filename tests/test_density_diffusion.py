@@ -11,10 +11,10 @@ DX = 0.02
 
 def column(**params):
     return parse_scene({"parameters": {"spacing": DX, "viscosity": 3.0, **params},
-                        "fluid": [{"box": {"lo": [0, 0, 0], "hi": [0.12, 0.12, 0.2]}}],
-                        "static": [{"tank": {"lo": [0, 0, 0], "hi": [0.12, 0.12, 0.3]}}],
-                        "probes": [{"pressure": {"name": "floor", "position": [0.06, 0.06, 0.0]}},
-                                   {"height": {"name": "surface", "x": 0.06, "y": 0.06}}]})
+                        "fluid": [{"box": {"lo": [0, 0, 0], "hi": [0.16, 0.16, 0.2]}}],
+                        "static": [{"tank": {"lo": [0, 0, 0], "hi": [0.16, 0.16, 0.3]}}],
+                        "probes": [{"pressure": {"name": "floor", "position": [0.08, 0.08, 0.0]}},
+                                   {"height": {"name": "surface", "x": 0.08, "y": 0.08}}]})
 
 
 def test_continuity_density_starts_from_the_kernel_sum_at_least_rho0():
@@ -26,25 +26,32 @@ def test_continuity_density_starts_from_the_kernel_sum_at_least_rho0():
     assert np.abs(world.pressures()).max() < 0.1  # [Pa]  # a lattice at rest density: p = 0
 
 
-def floor_series(**params):
+def settled(frames=40, **params):
+    """The column after ``frames`` frames: (world, its readings plus the floor load's mean over the
+    second half (it still sloshes by ~10%), interior particle-pressure scatter about each layer's mean [Pa])."""
     world = World(column(**params).finalize("cpu"))
-    out = []
-    for _ in range(24):  # 0.4 s
+    floor = []
+    for _ in range(frames):
         world.step_frame()
-        out.append(world.probe_readings()["floor"])
-    return np.array(out), world
+        floor.append(world.probe_readings()["floor"])
+    x, p = world.positions(), world.pressures()
+    layer = np.floor(x[:, 2] / DX).astype(int)
+    inner = np.all((x[:, :2] > 2 * DX) & (x[:, :2] < 0.16 - 2 * DX), axis=1) & (x[:, 2] > 2 * DX) & (x[:, 2] < 0.14)
+    scatter = np.concatenate([p[inner & (layer == k)] - p[inner & (layer == k)].mean() for k in np.unique(layer[inner])])
+    readings = dict(world.probe_readings(), floor_mean=float(np.mean(floor[frames // 2:])))
+    return world, readings, float(np.std(scatter))
 
 
-def test_density_diffusion_damps_the_start_up_ringing():
-    """A column released from the lattice rings (acoustic and sloshing modes) for ~0.5 s; delta-SPH
-    halves the floor load's ringing (measured at 8 x 8 x 10 particles: 172 against 379 Pa std over 0.2-0.5 s).
-    Negative control: the same column with density_diffusion 0."""
-    smooth, world = floor_series(density_diffusion=0.1)
-    ringing, _ = floor_series()
-    expected = 1000.0 * 9.81 * world.probe_readings()["surface"]
-    late = slice(9, 24)  # 0.15 .. 0.4 s
-    assert np.std(ringing[late]) > 1.6 * np.std(smooth[late])
-    assert np.mean(smooth[late]) == pytest.approx(expected, rel=0.1)
+def test_density_diffusion_smooths_the_pressure_field_and_keeps_the_column():
+    """delta-SPH: single-particle pressures scatter less about their layer's mean (measured at 0.67 s:
+    69 against 106 Pa; negative control: density_diffusion 0), and the column neither sinks nor
+    loses its floor load (with diffusion next to walls it sank 9% in 1 s, draining the compressed
+    first layer that the single-sided wall term needs)."""
+    world, r, smooth = settled(density_diffusion=0.1)
+    _, _, rough = settled()
+    assert rough > 1.3 * smooth
+    assert r["surface"] > 0.185  # the 0.2 m column compressed by its weight, not sinking
+    assert r["floor_mean"] == pytest.approx(1000.0 * 9.81 * r["surface"], rel=0.08)
 
 
 def test_negative_pressure_allow_needs_continuity_density():
@@ -52,3 +59,17 @@ def test_negative_pressure_allow_needs_continuity_density():
         World(column(negative_pressure="allow").finalize("cpu"))
     with pytest.raises(SceneError, match="negative_pressure"):
         column(negative_pressure="sometimes")
+
+
+def test_impact_pressure_case_registers_the_surge_on_the_far_wall():
+    """Lobovsky 2014 at H/10 up to t* = 3.2: the first impact on P1 arrives within 20% of the
+    experiment's t* = 2.43 with a real peak; the wall reads exactly 0 until the surge gets there
+    (negative control)."""
+    from hetfluid_ros.bench.validate_impact import H, case_impact_pressure
+
+    r = case_impact_pressure("cpu", progress=False, overrides={"spacing": H / 10}, t_star_max=3.2)
+    p1 = r["sensors"]["P1"]
+    assert p1["arrival_time_error"] < 0.2  # 14% late here (t* 2.77); 23% with viscosity 0.5
+    assert p1["peak"] > 0.5  # p*: 1.08 here, 0.41 with viscosity 0.5, experiment 2.84
+    t = np.array(r["series"]["t_star"])
+    assert all(np.all(np.array(r["series"][n])[t < 1.5] == 0.0) for n in ("P1", "P3", "P4"))

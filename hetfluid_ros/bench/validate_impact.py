@@ -96,16 +96,19 @@ def case_impact_pressure(device: str = "cpu", quick: bool = False, progress: boo
     time_scale = math.sqrt(G / H)  # t* = t sqrt(g/H)
     t_end = (t_star_max or 6.2) / time_scale
     frames = math.ceil(t_end / world.model.config.frame_dt - 1e-9)
-    names = world.probes.names()
-    rows = []
+    names = [p.name for p in world.probes.probes]
+    gauges = [g.name for g in world.probes.gauges]
+    rows, height_rows = [], []
     bar = Progress("impact_pressure", frames, enabled=progress)
     for _ in range(frames):
         stats = world.step_frame()
         r = world.probe_readings()
         rows.append([stats.time * time_scale] + [r[n] / (world.model.rest_density * G * H) for n in names])
+        height_rows.append([r[n] for n in gauges])
         bar.update(f"t*={rows[-1][0]:.2f} P1*={rows[-1][1]:.2f}")
     bar.close()
     series = np.array(rows)
+    heights = np.array(height_rows).reshape(len(rows), len(gauges))
     t = series[:, 0]
     exp = load_pressure_data()
     sensors = {}
@@ -128,7 +131,8 @@ def case_impact_pressure(device: str = "cpu", quick: bool = False, progress: boo
         "sensors": sensors,
         "max_peak_error": max(s["peak_error"] for s in sensors.values()),
         "max_mean_error": max(s["mean_error"] for s in sensors.values()),
-        "series": {"t_star": np.round(t[::decimate], 4).tolist(),
+        "series": {"t_star": np.round(t[::decimate], 4).tolist(),  # sensors in p*, gauges in units of H
                    **{n: np.round(series[::decimate, 1 + k], 4).tolist() for k, n in enumerate(names)
-                      if n in SENSORS}},
+                      if n in SENSORS},
+                   **{n: np.round(heights[::decimate, k] / H, 4).tolist() for k, n in enumerate(gauges)}},
     }

@@ -12,9 +12,15 @@ summation density, so without diffusion both agree wherever the kernel is full),
 c0 the current sound speed, and <grad rho>^L the renormalised density gradient
 L_i sum_j (rho_j - rho_i) grad_i W_ij V_j, L_i = (sum_j grad_i W_ij (x) (x_j - x_i) V_j)^-1 (Antuono's
 correction: psi_ij . grad W_ij vanishes for a linear density field, so the hydrostatic density
-gradient is not diffused away; Molteni's form, without it, is what a singular L_i falls back to,
-in neighbourhoods too sparse to invert). The diffusion acts between fluid particles only (walls
-carry no density), like DualSPHysics' DDT between fluid pairs.
+gradient is not diffused away). A particle whose kernel is not full (free surface, splash: kernel
+sum below 97% of rho0) takes <grad rho>_i^L = 0, Molteni's form on its side of each pair.
+
+The diffusion acts between fluid particles only (walls carry no density), like DualSPHysics' DDT
+between fluid pairs, and not on particles that have a wall sample within h: the single-sided
+wall pressure term (boundary.boundary_pair_force) holds a particle off the wall only while the
+first fluid layer is denser than the next, and diffusing that step away drained it (a resting
+column compacted toward its floor, 9% of its height in 1 s, measured at dx = 0.02 m); walls that
+carry a pressure of their own would let the diffusion reach them.
 
 The diffusion damps the high-frequency density (so pressure) noise of weakly compressible SPH.
 The continuity density also keeps free-surface particles at rest density: the kernel sum is short
@@ -30,14 +36,16 @@ import warp as wp
 
 from .kernels import spiky, spiky_grad
 
-SINGULAR_DET = 0.05  # det of the renormalisation matrix below which L = identity (Molteni's form)
+SINGULAR_DET = 0.05  # det of the renormalisation matrix (identity in a full neighbourhood) below which it is singular
+FULL_SUPPORT = 0.97  # kernel-sum density / rho0 above which a neighbourhood counts as full
 
 
 @wp.kernel
 def continuity_fields(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
                       static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                      has_static: int, mass: float, h: float, density_scale: float,
-                      kernel_rho: wp.array(dtype=float), grad_rho: wp.array(dtype=wp.vec3)):
+                      has_static: int, mass: float, h: float, density_scale: float, rho0: float,
+                      kernel_rho: wp.array(dtype=float), grad_rho: wp.array(dtype=wp.vec3),
+                      near_wall: wp.array(dtype=int)):
     """Per fluid particle: the kernel-sum density [kg/m^3] (who has neighbours, and the fresh-state
     start) and the renormalised density gradient [kg/m^4]."""
     tid = wp.tid()
@@ -57,20 +65,30 @@ def continuity_fields(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp
             g = spiky_grad(r, wp.sqrt(r2), h) * (mass / rho[j])
             grad += (rho[j] - rhoi) * g
             m += wp.outer(g, -r)
+    wall = int(0)
     if has_static:
         qb = wp.hash_grid_query(static_grid, xi, h)
         b = int(0)
         while wp.hash_grid_query_next(qb, b):
-            s += psi[b] * spiky(wp.length_sq(xi - xb[b]), h)
+            w = spiky(wp.length_sq(xi - xb[b]), h)
+            s += psi[b] * w
+            if w > 0.0:
+                wall = 1
     kernel_rho[i] = density_scale * s
-    if wp.abs(wp.determinant(m)) > wp.static(SINGULAR_DET):
+    near_wall[i] = wall
+    # renormalise only a full neighbourhood: in a splash sheet or at a free surface L_i is near
+    # singular, and an inverse that passes a determinant test there still amplifies the gradient
+    # along the thin direction (an H/30 dam break blew up in a splash at t = 0.74 s, measured)
+    if density_scale * s >= wp.static(FULL_SUPPORT) * rho0 and wp.abs(wp.determinant(m)) > wp.static(SINGULAR_DET):
         grad = wp.inverse(m) * grad
+    else:
+        grad = wp.vec3(0.0)
     grad_rho[i] = grad
 
 
 @wp.kernel
 def continuity_rate(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                    rho: wp.array(dtype=float), grad_rho: wp.array(dtype=wp.vec3),
+                    rho: wp.array(dtype=float), grad_rho: wp.array(dtype=wp.vec3), near_wall: wp.array(dtype=int),
                     static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
                     has_static: int, mass: float, h: float, density_scale: float, diffusion: float,
                     drho: wp.array(dtype=float)):
@@ -96,8 +114,9 @@ def continuity_rate(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arr
             if r2 < h * h and r2 > 0.0:
                 g = spiky_grad(r, wp.sqrt(r2), h)
                 flux += mass * wp.dot(vi - v[j], g)
-                psi_ij = (2.0 * (rho[j] - rhoi) / r2) * (-r) - (gi + grad_rho[j])
-                diff += (mass / rho[j]) * wp.dot(psi_ij, g)
+                if near_wall[i] == 0 and near_wall[j] == 0:
+                    psi_ij = (2.0 * (rho[j] - rhoi) / r2) * (-r) - (gi + grad_rho[j])
+                    diff += (mass / rho[j]) * wp.dot(psi_ij, g)
     if has_static:
         qb = wp.hash_grid_query(static_grid, xi, h)
         b = int(0)

@@ -217,6 +217,7 @@ class FluidSolver:
             self.grad_rho = wp.zeros(0, dtype=wp.vec3)
             self.drho = wp.zeros(0, dtype=float)
             self.v_next = wp.zeros(0, dtype=wp.vec3)
+            self.near_wall = wp.zeros(0, dtype=int)  # continuity: 1 where a wall sample is within h
 
     def set_sound_speed(self, sound_speed: float) -> None:
         """Use sound speed c [m/s]: the Tait stiffness and the wall contact gains follow it (the
@@ -293,6 +294,7 @@ class FluidSolver:
                 self.kernel_rho = wp.zeros(n, dtype=float)
                 self.grad_rho = wp.zeros(n, dtype=wp.vec3)
                 self.drho = wp.zeros(n, dtype=float)
+                self.near_wall = wp.zeros(n, dtype=int)
         if self._fresh_state is not state:
             wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions, bnd.psi, has_static,
                                            m.particle_mass, m.h, m.density_scale, m.rest_density, m.eos,
@@ -300,8 +302,8 @@ class FluidSolver:
             wp.launch(start_density, n, [self.kernel_rho, m.rest_density, state.rho], device=m.device)
             self._fresh_state = state
         wp.launch(continuity_fields, n, [self.fluid_hash.id, state.x, state.rho, static_id, bnd.positions, bnd.psi,
-                                         has_static, m.particle_mass, m.h, m.density_scale, self.kernel_rho,
-                                         self.grad_rho], device=m.device)
+                                         has_static, m.particle_mass, m.h, m.density_scale, m.rest_density,
+                                         self.kernel_rho, self.grad_rho, self.near_wall], device=m.device)
         wp.launch(pressure_from_density, n, [state.rho, m.rest_density, m.eos, self.stiffness, cfg.tait_gamma,
                                              1 if self.clamp_pressure else 0, state.p], device=m.device)
         self.drho.zero_()  # moving bodies add theirs in the density hook, fluid and walls in integrate()
@@ -318,7 +320,7 @@ class FluidSolver:
             v = state.v
         static_id = bnd.table.id if bnd.count else self.fluid_hash.id
         diffusion = cfg.density_diffusion * m.h * self.sound_speed
-        wp.launch(continuity_rate, n, [self.fluid_hash.id, state.x, v, state.rho, self.grad_rho, static_id,
+        wp.launch(continuity_rate, n, [self.fluid_hash.id, state.x, v, state.rho, self.grad_rho, self.near_wall, static_id,
                                        bnd.positions, bnd.psi, 1 if bnd.count else 0, m.particle_mass, m.h,
                                        m.density_scale, diffusion, self.drho], device=m.device)
 

@@ -8,7 +8,8 @@ duration: 1.2
 parameters:
   spacing: 0.01
   eos: tait
-  viscosity: 0.5
+  viscosity: 0.05  # 0.5 slowed the surge: first impact at t* = 3.3 instead of 2.9 (H/15, CPU)
+  density_diffusion: 0.1
   frame_dt: 0.001  # probes sampled every millisecond
 fluid:
   - box: {lo: [0.0, 0.0, 0.0], hi: [0.6, 0.04, 0.3]}
