@@ -179,8 +179,10 @@ def test_status_keeps_its_wall_clock_rate_while_a_frame_is_slow(running):
     wait_for(lambda: not slow["left"], "the slow frame to start")
     n = len(got["status"])
     wait_for(lambda: node._in_step_since is None and node.runner.frame_index > 0, "the slow frame to end")
-    during = [s.message for a in got["status"][n:] for s in a.status if s.name == "hetfluid: simulation"]
-    assert sum("in progress" in m for m in during) >= 3, during
+    during = [s for a in got["status"][n:] for s in a.status if s.name == "hetfluid: simulation"]
+    ticks = [s for s in during if "in progress" in s.message]
+    assert len(ticks) >= 3, [s.message for s in during]
+    assert all("steps_per_s" in convert.diagnostic_values(s) for s in ticks)  # the same keys as every entry
     del world.step_frame
 
 

@@ -39,6 +39,7 @@ def test_the_params_file_lists_every_parameter_and_the_node_applies_it(tmp_path)
     scene.write_text(TINY_SCENE)
     text = PARAMS.read_text().replace("publish.cloud_rate: 30.0", "publish.cloud_rate: 12.5")
     text = text.replace('device: "auto"', 'device: "cpu"').replace('scene: "demo"', f'scene: "{scene}"')
+    text += "    use_sim_time: true\n"  # as the launch file passes it: the node follows its own /clock
     (tmp_path / "p.yaml").write_text(text)
     from hetfluid_ros.ros.node import HetfluidNode
 
@@ -49,6 +50,7 @@ def test_the_params_file_lists_every_parameter_and_the_node_applies_it(tmp_path)
         assert node.get_parameter("publish.cloud_rate").value == 12.5
         assert node.get_parameter("scene").value == str(scene) and str(node.device) == "cpu"
         assert node.settings.cloud_rate == 12.5
+        assert node.get_parameter("use_sim_time").value is True
     finally:
         node.stop()
         node.destroy_node()

@@ -108,7 +108,7 @@ def main(argv=None) -> int:
                 status["values"] = v
                 if "error" in v:  # diverged: the node waits for ~/reset, which a bounded demo never sends
                     status["error"] = v["error"]
-                if float(v["frames_per_s"]) > 0:
+                if float(v["frames_per_s"]) > 0 and "in progress" not in st.message:  # one entry per period
                     status["history"].append(v)
                 print(f"  t={float(v['sim_time_s']):5.2f} s  {float(v['steps_per_s']):7.1f} steps/s  "
                       f"{float(v['frames_per_s']):5.1f} frames/s  rtf {float(v['real_time_factor']):.3f}  "
@@ -161,11 +161,16 @@ def main(argv=None) -> int:
     print(f"demo: node finished in {wall:.1f} s wall; rendering")
     render(mcap, out / "demo.png", view="iso", width=800)
     render(mcap, out / "demo.gif", view="iso", width=480, max_frames=60)
-    print("\nOpen:")
-    print(f"  {out / 'demo.png'}  and  {out / 'demo.gif'}   (rendered from the recording)")
-    print(f"  {mcap}   in Foxglove Studio (File > Open), or: ros2 bag play {mcap}")
-    print(f"  hetfluid-replay {mcap}                       # republish at recorded pace (RViz: fixed frame 'world')")
-    print(f"  hetfluid-replay {mcap} --resimulate --out {out / 'resim.mcap'} --compare   # bit-for-bit rerun")
+    replay = Path(sys.executable).parent / "hetfluid-replay"  # .venv/bin/hetfluid-replay after make
+    replay = str(replay) if replay.is_file() else "hetfluid-replay"
+    share = Path(__file__).resolve().parents[2]
+    print("\nNext (README, 'After make demo'):")
+    print(f"  open {out / 'demo.gif'} (and {out / 'demo.png'}): rendered from the recording")
+    print(f"  Foxglove: open {mcap}, then Layout > Import from file: {share / 'foxglove' / 'hetfluid_layout.json'}")
+    print(f"  {replay} {mcap}    # republish at recorded pace, /clock included")
+    print(f"  {replay} {mcap} --resimulate --out {out / 'resim.mcap'} --compare   # bit-for-bit rerun")
+    print(f"  with ROS 2 + RViz2 (not installed here): rviz2 -d {share / 'rviz' / 'hetfluid.rviz'} beside the replay;"
+          f" ros2 bag info/play {mcap} (rosbag2, not installed here)")
     hist = status["history"]
     if hist:
         mean = lambda key: sum(float(h[key]) for h in hist) / len(hist)  # noqa: E731

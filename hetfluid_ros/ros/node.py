@@ -175,7 +175,7 @@ class HetfluidNode(Node):
         # ~/status on the wall clock even while one frame takes longer than a status period
         self._status_lock = threading.Lock()
         self._last_status = time.perf_counter()
-        self._last_rates: dict = {}
+        self._last_rates: dict = RateMeter().take()  # every rate key, at zero, until the first period
         self._in_step_since: float | None = None
         self.create_timer(STATUS_TICK_S, self._status_tick, clock=WallClock(clock_type=ClockType.STEADY_TIME))
 
