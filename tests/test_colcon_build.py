@@ -1,4 +1,4 @@
-"""The package builds with colcon the way a ROS user builds it, and its installed entry points run.
+"""The package builds with colcon the way a ROS user builds it, and its installed node runs (``--help``).
 
 A temporary workspace with a copy of the package's files in src/, `colcon build` (colcon-core and
 colcon-ros from the test extra), then the installed console script runs from the install space,
@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGE_FILES = ("setup.py", "setup.cfg", "package.xml", "resource", "hetfluid_ros", "msg_docs", "bags", "launch")
+PACKAGE_FILES = ("setup.py", "setup.cfg", "package.xml", "resource", "hetfluid_ros", "msg_docs", "config", "rviz",
+                 "foxglove", "bags", "launch")  # what setup.py installs
 
 
 def test_colcon_build_installs_a_runnable_node(tmp_path):
@@ -34,8 +35,9 @@ def test_colcon_build_installs_a_runnable_node(tmp_path):
     prefix = tmp_path / "install" / "hetfluid_ros"
     assert (prefix / "share" / "hetfluid_ros" / "package.xml").is_file()
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "hetfluid_ros").is_file()
-    assert (prefix / "share" / "hetfluid_ros" / "launch" / "hetfluid.launch.py").is_file()
-    node = prefix / "lib" / "hetfluid_ros" / "hetfluid-sim"  # where `ros2 run hetfluid_ros ...` looks
+    for shipped in ("launch/hetfluid.launch.py", "config/hetfluid.params.yaml", "rviz/hetfluid.rviz"):
+        assert (prefix / "share" / "hetfluid_ros" / shipped).is_file(), shipped
+    node = prefix / "lib" / "hetfluid_ros" / "hetfluid_node"  # where `ros2 run hetfluid_ros hetfluid_node` looks
     assert node.is_file() and os.access(node, os.X_OK)
     # the install space's own setup script puts its site-packages first, as `source install/setup.bash` does
     script = (f". {tmp_path / 'install' / 'local_setup.sh'} && "
@@ -44,4 +46,4 @@ def test_colcon_build_installs_a_runnable_node(tmp_path):
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     imported, _, help_text = run.stdout.partition("\n")
     assert imported.startswith(str(prefix)), imported  # the installed copy, not this checkout
-    assert "--scene" in help_text and "usage" in help_text.lower()
+    assert help_text.startswith("usage: hetfluid_node") and "mcap.path" in help_text and "solver." in help_text
