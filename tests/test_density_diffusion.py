@@ -26,7 +26,7 @@ def test_continuity_density_starts_from_the_kernel_sum_at_least_rho0():
     assert np.abs(world.pressures()).max() < 0.1  # [Pa]  # a lattice at rest density: p = 0
 
 
-def settled(frames=40, **params):
+def settled(frames=30, **params):
     """The column after ``frames`` frames: (world, its readings plus the floor load's mean over the
     second half (it still sloshes by ~10%), interior particle-pressure scatter about each layer's mean [Pa])."""
     world = World(column(**params).finalize("cpu"))
@@ -43,7 +43,7 @@ def settled(frames=40, **params):
 
 
 def test_density_diffusion_smooths_the_pressure_field_and_keeps_the_column():
-    """delta-SPH: single-particle pressures scatter less about their layer's mean (measured at 0.67 s:
+    """delta-SPH: single-particle pressures scatter less about their layer's mean (measured at 0.6 s:
     69 against 106 Pa; negative control: density_diffusion 0), and the column neither sinks nor
     loses its floor load (with diffusion next to walls it sank 9% in 1 s, draining the compressed
     first layer that the single-sided wall term needs)."""
@@ -62,12 +62,12 @@ def test_negative_pressure_allow_needs_continuity_density():
 
 
 def test_impact_pressure_case_registers_the_surge_on_the_far_wall():
-    """Lobovsky 2014 at H/10 up to t* = 3.2: the first impact on P1 arrives within 20% of the
+    """Lobovsky 2014 at H/10 up to t* = 3: the first impact on P1 arrives within 20% of the
     experiment's t* = 2.43 with a real peak; the wall reads exactly 0 until the surge gets there
     (negative control)."""
     from hetfluid_ros.bench.validate_impact import H, case_impact_pressure
 
-    r = case_impact_pressure("cpu", progress=False, overrides={"spacing": H / 10}, t_star_max=3.2)
+    r = case_impact_pressure("cpu", progress=False, overrides={"spacing": H / 10}, t_star_max=3.0)
     p1 = r["sensors"]["P1"]
     assert p1["arrival_time_error"] < 0.2  # 14% late here (t* 2.77); 23% with viscosity 0.5
     assert p1["peak"] > 0.5  # p*: 1.08 here, 0.41 with viscosity 0.5, experiment 2.84

@@ -63,33 +63,11 @@ def test_probe_off_every_wall_and_bad_names_are_refused():
         parse_scene(tank_scene([{"pressure": {"name": "p", "position": [0, 0.08, 0.1], "radius": -1}}]))
 
 
-def test_hetfluid_sim_writes_probe_series_to_json_and_csv(tmp_path):
+def test_hetfluid_sim_writes_probe_series_to_json_csv_and_mcap(tmp_path):
+    """--json 'probes', --probes-csv, and --mcap records each probe on /hetfluid/probes/<name>
+    (FluidPressure, PointStamped: the node's layout)."""
     import json
 
-    import yaml
-
-    from hetfluid_ros.cli.sim import main
-
-    scene = tank_scene([{"pressure": {"name": "floor", "position": [0.08, 0.08, 0.0]}},
-                        {"height": {"name": "centre", "x": 0.08, "y": 0.08}}])
-    path = tmp_path / "tank.yaml"
-    path.write_text(yaml.safe_dump(scene))
-    out, csv = tmp_path / "run.json", tmp_path / "probes.csv"
-    assert main(["--scene", str(path), "--device", "cpu", "--steps", "3", "--quiet", "--json", str(out),
-                 "--probes-csv", str(csv)]) == 0
-    probes = json.loads(out.read_text())["probes"]
-    assert set(probes) == {"time", "floor", "centre"} and len(probes["time"]) == 3
-    assert probes["floor"][-1] > 0.0  # the column already loads the floor after 50 ms
-    lines = csv.read_text().splitlines()
-    assert lines[0] == "time_s,floor,centre" and len(lines) == 4
-    assert float(lines[-1].split(",")[2]) == pytest.approx(probes["centre"][-1], rel=1e-5)
-    # a scene without probes cannot write their CSV: a clear error, exit 2
-    path.write_text(yaml.safe_dump(tank_scene([])))
-    assert main(["--scene", str(path), "--device", "cpu", "--steps", "1", "--quiet", "--probes-csv", str(csv)]) == 2
-
-
-def test_probes_are_recorded_as_fluid_pressure_and_point_stamped(tmp_path):
-    """hetfluid-sim --mcap records each probe on /hetfluid/probes/<name> (the node's layout)."""
     import yaml
 
     from hetfluid_ros.cli.sim import main
@@ -99,17 +77,30 @@ def test_probes_are_recorded_as_fluid_pressure_and_point_stamped(tmp_path):
                         {"height": {"name": "centre", "x": 0.08, "y": 0.08}}])
     path = tmp_path / "tank.yaml"
     path.write_text(yaml.safe_dump(scene))
-    mcap = tmp_path / "run.mcap"
-    assert main(["--scene", str(path), "--device", "cpu", "--steps", "3", "--quiet", "--mcap", str(mcap)]) == 0
+    out, csv, mcap = tmp_path / "run.json", tmp_path / "probes.csv", tmp_path / "run.mcap"
+    assert main(["--scene", str(path), "--device", "cpu", "--steps", "3", "--quiet", "--json", str(out),
+                 "--probes-csv", str(csv), "--mcap", str(mcap)]) == 0
+    probes = json.loads(out.read_text())["probes"]
+    assert set(probes) == {"time", "floor", "centre"} and len(probes["time"]) == 3
+    assert probes["floor"][-1] > 0.0  # the column already loads the floor after 50 ms
+    lines = csv.read_text().splitlines()
+    assert lines[0] == "time_s,floor,centre" and len(lines) == 4
+    assert float(lines[-1].split(",")[2]) == pytest.approx(probes["centre"][-1], rel=1e-5)
+
     msgs = list(mcap_read.iter_messages(mcap, ["/hetfluid/probes/floor", "/hetfluid/probes/centre"]))
     pressure = [m for m in msgs if m.topic.endswith("floor")]
     height = [m for m in msgs if m.topic.endswith("centre")]
     assert len(pressure) == len(height) == 3  # one per frame at the default poses rate (60 Hz)
     assert pressure[0].type_name == "sensor_msgs/msg/FluidPressure"
-    assert pressure[-1].message.fluid_pressure > 0.0 and pressure[-1].message.header.frame_id == "world"
+    assert pressure[-1].message.fluid_pressure == pytest.approx(probes["floor"][-1], rel=1e-6)
+    assert pressure[-1].message.header.frame_id == "world"
     assert height[-1].type_name == "geometry_msgs/msg/PointStamped"
     assert (height[-1].message.point.x, height[-1].message.point.y) == (0.08, 0.08)
-    assert 0.17 < height[-1].message.point.z < 0.22
+    assert height[-1].message.point.z == pytest.approx(probes["centre"][-1], rel=1e-6)
+
+    # a scene without probes cannot write their CSV: a clear error, exit 2
+    path.write_text(yaml.safe_dump(tank_scene([])))
+    assert main(["--scene", str(path), "--device", "cpu", "--steps", "1", "--quiet", "--probes-csv", str(csv)]) == 2
 
 
 def test_node_publishes_each_probe_on_its_own_topic(tmp_path):

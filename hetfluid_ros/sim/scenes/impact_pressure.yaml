@@ -1,7 +1,8 @@
 # Lobovsky et al. 2014 dam break, H = 300 mm: a column 600 mm long and 300 mm high runs down a tank
 # 1610 mm long onto its far wall, where pressure sensors P1, P3, P4 sit 3, 30 and 80 mm above the
-# floor on the centre line. A thin slab between its side walls (2D flow, as the
-# experiment's analysis); validate.impact_pressure rebuilds the slab 4 spacings wide at any spacing.
+# floor on the centre line. A thin slab between free-slip walls (2D flow; wall friction 1 slowed the
+# surge, first impact t* 2.91 instead of 2.73 at H/15, as every particle of a 4-spacing slab feels the
+# side walls); validate.impact_pressure rebuilds the slab 4 spacings wide at any spacing.
 name: impact_pressure
 description: Lobovsky 2014 dam break (H = 0.3 m) onto the far wall, pressure probes P1, P3, P4 and two height gauges
 duration: 1.2
@@ -14,7 +15,7 @@ parameters:
 fluid:
   - box: {lo: [0.0, 0.0, 0.0], hi: [0.6, 0.04, 0.3]}
 static:
-  - tank: {name: tank, lo: [0.0, 0.0, 0.0], hi: [1.61, 0.04, 0.6], open_top: true, friction: 1.0}
+  - tank: {name: tank, lo: [0.0, 0.0, 0.0], hi: [1.61, 0.04, 0.6], open_top: true, friction: 0.0}
 probes:
   - pressure: {name: P1, position: [1.61, 0.02, 0.003], radius: 0.015}
   - pressure: {name: P3, position: [1.61, 0.02, 0.03], radius: 0.015}
