@@ -95,9 +95,11 @@ def draw_matplotlib(spec: Figure, plt):
         sparse = FuncFormatter(lambda v, _: f"{v:.3g}" if f"{v:.1e}"[0] in "25" else "")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        for axis in (ax.xaxis, ax.yaxis):
+        lims = (ax.get_xlim(), ax.get_ylim())
+        for axis, (lo, hi) in zip((ax.xaxis, ax.yaxis), lims):
             axis.set_major_formatter(short)
-            axis.set_minor_formatter(sparse)
+            # within one decade every minor tick is needed to read a value off the axis
+            axis.set_minor_formatter(short if hi < 10 * lo else sparse)
     ax.set_title(spec.title, fontsize=10)
     ax.set_xlabel(spec.xlabel)
     ax.set_ylabel(spec.ylabel)

@@ -290,12 +290,10 @@ def bar_chart(result: dict, path: Path) -> Path:
     for m, col in paper.items():
         series[f"{m} (paper)"] = [(r["paper"]["table1"] or [None] * 5)[col] for r in result["configs"]]
     series["heterogeneous (paper)"] = [(r["paper"]["table2"] or [None] * 4)[3] for r in result["configs"]]
-    try:
-        import matplotlib
+    from .figures import pyplot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:
         return _builtin_bars(labels, series, path)
     fig, ax = plt.subplots(figsize=(9, 4.5))
     width = 0.8 / len(series)
@@ -304,7 +302,8 @@ def bar_chart(result: dict, path: Path) -> Path:
         ax.bar(xs, [v or 0 for v in values], width, label=name, hatch="//" if "paper" in name else None)
     ax.set_yscale("log")
     ax.set_xticks(range(len(labels)), [f"CF/RB {lab}" for lab in labels])
-    ax.set_ylabel("iterations per second (IPS)")
+    ax.set_xlabel("configuration: fluid particles (CF) / rigid bodies (RB)")
+    ax.set_ylabel("simulation steps per second (IPS) [1/s]")
     ax.set_title(f"teapot_rain: ours on {result['device_name']} vs the paper (Tesla C1060)")
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()

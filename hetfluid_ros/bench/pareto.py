@@ -412,10 +412,12 @@ def figure(name: str, case: dict, machine: dict, size: str):
     where = f"{machine['device']} ({machine['device_name']})" if machine["kind"] == "gpu" else \
         f"CPU ({machine['host_cpu']}, {machine['host_cores']} cores, shared)"
     levels = f"{ladder[0]['level']} .. {ladder[-1]['level']}" if ladder else ""
-    fig = Figure(f"{name}: error against cost, resolution {levels}, factors at {case['centre']}\n"
+    factors = f", factors at {case['centre']}" if any(r["factor"] != "resolution" for r in runs) else ""
+    fig = Figure(f"{name}: error against cost, resolution {levels}{factors}\n"
                  f"device {where}, sweep size '{size}'", COST_LABELS[key], case["error_label"], log=True,
                  note="one factor at a time around the centre rung; circled: Pareto front "
-                      "(no cheaper run is more accurate). Source: hetfluid-bench pareto")
+                      "(no cheaper run is more accurate). Source: hetfluid-bench pareto"
+                      + (f". {case['note']}" if case.get("note") else ""))
     if ladder:
         fig.line([r[key] for r in ladder], [r["error"] for r in ladder],
                  "simulation, resolution ladder (other settings at their defaults)", color="tab:blue",
@@ -491,7 +493,7 @@ def replot(paths: list[str], folder: str | None, budgets: dict = None) -> int:
 
 # error budgets of the README table: a loose and a tight one per case (fractions)
 BUDGETS = {"dam_break": (0.06, 0.04), "hydrostatic": (0.05, 0.02), "floating_box": (0.10, 0.03),
-           "restitution": (0.02, 0.005), "impact_pressure": (0.25, 0.15)}
+           "restitution": (0.03, 1e-4), "impact_pressure": (0.25, 0.15)}
 
 
 def main_args(args, device: str) -> int:
