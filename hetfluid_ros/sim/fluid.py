@@ -15,6 +15,7 @@ from .boundary import WALL_CONTACT_RANGE, WALL_MARGIN, BoundarySet, boundary_pai
 from .hashing import SpatialHash
 from .density_diffusion import (add_sample_density_rate, continuity_fields, continuity_rate, integrate_density,
                                 predict_velocity, start_density)
+from .launches import LaunchCache
 from .kernels import SPIKY_FACTOR, poly6_grad, poly6_laplacian, spiky, spiky_grad, spiky_np, viscosity_laplacian
 from .model import EOS_TAIT, Model, tait_stiffness
 from .state import State
@@ -197,6 +198,8 @@ class FluidSolver:
         self.speed_limit = float("inf")  # [m/s] set per frame by the World
         # the density of a particle alone (its own kernel only), with a margin for float rounding
         self.isolated_density = 1.001 * model.density_scale * model.particle_mass * SPIKY_FACTOR / model.h**3
+        self.launches = LaunchCache(model.device)  # per-step launches, replayed (see .launches)
+        self.launches = LaunchCache(model.device)  # the per-step launches, replayed (see .launches)
         self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
         # delta-SPH (WCSPH): continuity density plus diffusion; else the kernel sum of the positions
         self.continuity = cfg.density_diffusion > 0.0 and cfg.pressure_solver == "wcsph"
@@ -271,17 +274,16 @@ class FluidSolver:
         if self.continuity:
             self._continuity_density(state, static_id, has_static)
         else:
-            wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions,
-                                           bnd.psi, has_static, m.particle_mass, m.h, m.density_scale,
-                                           m.rest_density, m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p],
-                      device=m.device)
+            self.launches.launch("compute_density", compute_density, n, [self.fluid_hash.id, state.x, static_id,
+                                 bnd.positions, bnd.psi, has_static, m.particle_mass, m.h, m.density_scale,
+                                 m.rest_density, m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p])
         if hooks is not None:
             hooks.fluid_density(self, state)
-        wp.launch(compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho, state.p, static_id,
-                                      bnd.positions, bnd.psi, bnd.friction, has_static,
-                                      m.particle_mass, m.h, m.gradient_correction, cfg.viscosity, cfg.surface_tension,
-                                      cfg.surface_threshold, self.contact_range, self.contact_k, self.contact_c,
-                                      m.gravity, self.tensile_eps, self.inv_w_dx, state.a], device=m.device)
+        self.launches.launch("compute_forces", compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho,
+                             state.p, static_id, bnd.positions, bnd.psi, bnd.friction, has_static, m.particle_mass,
+                             m.h, m.gradient_correction, cfg.viscosity, cfg.surface_tension, cfg.surface_threshold,
+                             self.contact_range, self.contact_k, self.contact_c, m.gravity, self.tensile_eps,
+                             self.inv_w_dx, state.a])
         if hooks is not None:
             hooks.fluid_accel(self, state)
 
@@ -296,10 +298,11 @@ class FluidSolver:
                 self.drho = wp.zeros(n, dtype=float)
                 self.near_wall = wp.zeros(n, dtype=int)
         if self._fresh_state is not state:
-            wp.launch(compute_density, n, [self.fluid_hash.id, state.x, static_id, bnd.positions, bnd.psi, has_static,
-                                           m.particle_mass, m.h, m.density_scale, m.rest_density, m.eos,
-                                           self.stiffness, cfg.tait_gamma, self.kernel_rho, state.p], device=m.device)
-            wp.launch(start_density, n, [self.kernel_rho, m.rest_density, state.rho], device=m.device)
+            self.launches.launch("compute_density_fresh", compute_density, n, [self.fluid_hash.id, state.x,
+                                 static_id, bnd.positions, bnd.psi, has_static, m.particle_mass, m.h,
+                                 m.density_scale, m.rest_density, m.eos, self.stiffness, cfg.tait_gamma,
+                                 self.kernel_rho, state.p])
+            self.launches.launch("start_density", start_density, n, [self.kernel_rho, m.rest_density, state.rho])
             self._fresh_state = state
         wp.launch(continuity_fields, n, [self.fluid_hash.id, state.x, state.rho, static_id, bnd.positions, bnd.psi,
                                          has_static, m.particle_mass, m.h, m.density_scale, m.rest_density,
@@ -314,7 +317,7 @@ class FluidSolver:
         if self.integrator == INTEGRATOR_SYMPLECTIC:
             if self.v_next.shape[0] != n:
                 self.v_next = wp.zeros(n, dtype=wp.vec3, device=m.device)
-            wp.launch(predict_velocity, n, [state.v, state.a, dt, self.v_next], device=m.device)
+            self.launches.launch("predict_velocity", predict_velocity, n, [state.v, state.a, dt, self.v_next])
             v = self.v_next
         else:
             v = state.v
@@ -341,18 +344,16 @@ class FluidSolver:
         if self.continuity:
             self._density_rate(state, dt)
         neighbours = self.kernel_rho if self.continuity else state.rho  # who has neighbours: the kernel sum
-        wp.launch(integrate_particles, n, [state.x, state.v, state.a, neighbours, self.isolated_density, dt,
-                                           self.integrator, self.speed_limit, self.max_speed,
-                                           self.max_accel, self.bad_count, self.runaway],
-                  device=self.model.device)
+        self.launches.launch("integrate_particles", integrate_particles, n, [state.x, state.v, state.a, neighbours,
+                             self.isolated_density, dt, self.integrator, self.speed_limit, self.max_speed,
+                             self.max_accel, self.bad_count, self.runaway])
         if self.continuity:
-            wp.launch(integrate_density, n, [state.rho, self.drho, dt], device=self.model.device)
+            self.launches.launch("integrate_density", integrate_density, n, [state.rho, self.drho, dt])
         bnd, m = self.boundary, self.model
         if bnd.count:
-            wp.launch(enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid, bnd.solid_center,
-                                         bnd.solid_axes, bnd.solid_half, WALL_MARGIN * m.config.spacing, m.h,
-                                         state.x, state.v],
-                      device=m.device)
+            self.launches.launch("enforce_walls", enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid,
+                                 bnd.solid_center, bnd.solid_axes, bnd.solid_half, WALL_MARGIN * m.config.spacing,
+                                 m.h, state.x, state.v])
 
     def substep(self, state: State, dt: float) -> None:
         if state.count == 0:
