@@ -5,6 +5,7 @@
   hetfluid-bench stress [--case NAME] [--quick] [--device D] [--json F] [--markdown F] [--list]
   hetfluid-bench pareto [--case NAME] [--quick | --size S] [--device D] [--json F] [--out DIR] [--max-wall S]
   hetfluid-bench pareto --from-json CPU.json [--from-json GPU.json] [--out DIR]
+  hetfluid-bench throughput [--particles N1,N2,...] [--device D] [--min-wall S] [--json F]
   hetfluid-bench paper [--device D] [--frames F] [--reps R] [--config CF,RB] [--quick] [--out DIR]
 """
 
@@ -72,8 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "file (same size and device), keeping the others")
     r.add_argument("--from-json", action="append", metavar="F", help="no runs: draw saved results (--out DIR) and "
                    "print the error-budget table (a CPU and a GPU file: both costs)")
-    from . import paper
+    from . import paper, throughput
 
+    throughput.add_arguments(sub.add_parser("throughput", help="fluid-only particle-steps/s over N, beside "
+                                            "example_sph", description=throughput.__doc__,
+                                            formatter_class=argparse.RawDescriptionHelpFormatter))
     paper.build_parser(sub.add_parser("paper", help="the paper's Tables 1-3 (teapot_rain, cpu / gpu_all / "
                                       "heterogeneous)", description=paper.__doc__,
                                       formatter_class=argparse.RawDescriptionHelpFormatter))
@@ -147,6 +151,10 @@ def main(argv=None) -> int:
         from . import paper
 
         return paper.main_args(args)
+    if args.suite == "throughput":
+        from . import throughput
+
+        return throughput.main_args(args)
     if args.suite == "validate":
         cases = _cases()
         try:

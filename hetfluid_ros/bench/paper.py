@@ -184,7 +184,8 @@ def run(device: str, frames: int, reps: int, configs=CONFIGS, cpu_frames: int | 
                          f"{r['fps']:8.1f} FPS ({r['steps']} steps, {r['device_name']})")
         warmups[key] = warmup
     if "cpu" in modes:
-        jobs = [(f, b, "cpu", device, cpu_frames or frames, warmups[(f, b)]) for f, b in configs for _ in range(reps)]
+        jobs = [(f, b, "cpu", device, cpu_frames or frames, warmups.get((f, b)), max_warmup)
+                for f, b in configs for _ in range(reps)]
         for args, r in zip(jobs, _map_runs(jobs, cpu_jobs)):
             runs[args[:2]]["cpu"].append(r)
             progress(f"CF={args[0]} RB={args[1]} cpu           : {r['ips']:9.1f} IPS ({r['steps']} steps)")

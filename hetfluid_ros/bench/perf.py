@@ -26,24 +26,32 @@ def build_block(particles: int, device: str, spacing: float = 0.01):
     return b.finalize(device)
 
 
-def measure_ours(particles: int, device: str, frames: int) -> dict:
+def _timed_frames(step, frames: int | None, min_wall: float, device: str) -> tuple[int, float]:
+    """(frames run, wall [s]): ``frames`` calls of step(), or (frames None) calls until ``min_wall``."""
+    wp.synchronize_device(device)
+    done, t0 = 0, time.perf_counter()
+    while (done < frames) if frames is not None else (done == 0 or time.perf_counter() - t0 < min_wall):
+        step()
+        done += 1
+        if frames is None:
+            wp.synchronize_device(device)
+    wp.synchronize_device(device)
+    return done, time.perf_counter() - t0
+
+
+def measure_ours(particles: int, device: str, frames: int | None, min_wall: float = 0.5) -> dict:
     model = build_block(particles, device)
     world = World(model)
     world.step_frame()  # compiles kernels, sizes the hash grid
-    wp.synchronize_device(device)
     steps0 = world.substeps_total
-    t0 = time.perf_counter()
-    for _ in range(frames):
-        world.step_frame()
-    wp.synchronize_device(device)
-    wall = time.perf_counter() - t0
+    done, wall = _timed_frames(world.step_frame, frames, min_wall, device)
     steps = world.substeps_total - steps0
-    return {"fluid_particles": model.fluid_count, "boundary_particles": model.boundary_count,
-            "substeps": steps, "wall_s": wall, "steps_per_s": steps / wall,
+    return {"fluid_particles": model.fluid_count, "boundary_particles": model.boundary_count, "frames": done,
+            "substeps": steps, "wall_s": wall, "steps_per_s": steps / wall, "step_latency_ms": 1e3 * wall / steps,
             "particle_steps_per_s": model.fluid_count * steps / wall}
 
 
-def measure_warp_example(particles: int, device: str, frames: int) -> dict:
+def measure_warp_example(particles: int, device: str, frames: int | None, min_wall: float = 0.5) -> dict:
     """Warp's own example_sph, with its smoothing length rescaled to reach ``particles``."""
     from warp.examples.core import example_sph as ex
 
@@ -67,15 +75,10 @@ def measure_warp_example(particles: int, device: str, frames: int) -> dict:
         grid = int(e.height / (4.0 * h))
         e.grid = wp.HashGrid(grid, grid, grid)
         e.step()  # warm-up / compile
-        wp.synchronize_device()
-        t0 = time.perf_counter()
-        for _ in range(frames):
-            e.step()
-        wp.synchronize_device()
-        wall = time.perf_counter() - t0
-    steps = frames * e.sim_step_to_frame_ratio
-    return {"fluid_particles": e.n, "substeps": steps, "wall_s": wall, "steps_per_s": steps / wall,
-            "particle_steps_per_s": e.n * steps / wall}
+        done, wall = _timed_frames(e.step, frames, min_wall, device)
+    steps = done * e.sim_step_to_frame_ratio
+    return {"fluid_particles": e.n, "frames": done, "substeps": steps, "wall_s": wall, "steps_per_s": steps / wall,
+            "step_latency_ms": 1e3 * wall / steps, "particle_steps_per_s": e.n * steps / wall}
 
 
 def run(particles: int, device: str, frames: int, compare_example: bool) -> dict:

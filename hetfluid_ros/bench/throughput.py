@@ -1,0 +1,82 @@
+"""Fluid-only throughput over particle counts, beside Warp's example_sph at equal N, one process.
+
+``hetfluid-bench throughput [--particles 1e4,3e4,...] [--device auto] [--min-wall 0.5] [--json F]``
+
+Per N: our solver on a collapsing block in a tank (``perf.build_block``: dx 1 cm, boundary
+samples included in the work but not in N) and example_sph rescaled to the same N, each after a
+compiling warm-up frame, timed over whole frames until ``min_wall`` seconds have passed;
+particle-steps/s, steps/s and the per-step latency (wall / steps: launch-bound at small N).
+Our steps are launched one by one (no CUDA graph).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import warp as wp
+
+from ..sim.device import resolve_device
+from .perf import measure_ours, measure_warp_example
+from .report import write_result
+
+DEFAULT_COUNTS = (10_000, 30_000, 100_000, 300_000, 1_000_000, 2_000_000, 4_000_000)
+
+
+def run(device: str, counts=DEFAULT_COUNTS, min_wall: float = 0.5, example: bool = True, progress=print) -> dict:
+    rows = []
+    for n in counts:
+        row = {"requested_particles": int(n), "ours": measure_ours(int(n), device, None, min_wall)}
+        if example:
+            row["warp_example_sph"] = measure_warp_example(int(n), device, None, min_wall)
+            row["ratio_vs_example"] = row["ours"]["particle_steps_per_s"] / row["warp_example_sph"][
+                "particle_steps_per_s"]
+        rows.append(row)
+        ours = row["ours"]
+        progress(f"N={ours['fluid_particles']:>9,d}: {ours['particle_steps_per_s']:.3g} particle-steps/s, "
+                 f"{ours['step_latency_ms']:.3f} ms/step" + (f", {row['ratio_vs_example']:.2f}x example_sph"
+                                                              if example else ""))
+    return {"suite": "throughput", "device": str(wp.get_device(device)), "device_name": wp.get_device(device).name,
+            "min_wall_s": min_wall, "rows": rows}
+
+
+def markdown(result: dict) -> str:
+    lines = [f"Fluid-only throughput on {result['device_name']}", "",
+             "| N (ours) | particle-steps/s | ms/step | N (example_sph) | particle-steps/s | ms/step | ratio |",
+             "|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        o, e = r["ours"], r.get("warp_example_sph")
+        lines.append(f"| {o['fluid_particles']:,} | {o['particle_steps_per_s']:.3g} | {o['step_latency_ms']:.3f} | "
+                     + (f"{e['fluid_particles']:,} | {e['particle_steps_per_s']:.3g} | {e['step_latency_ms']:.3f} | "
+                        f"{r['ratio_vs_example']:.2f} |" if e else "- | - | - | - |"))
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="hetfluid-bench throughput", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    return main_args(p.parse_args(argv))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    p.add_argument("--particles", default=",".join(str(n) for n in DEFAULT_COUNTS),
+                   help="comma-separated particle counts (1e4 notation allowed)")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--min-wall", type=float, default=0.5, help="timed seconds per measurement (whole frames)")
+    p.add_argument("--no-example", action="store_true", help="ours only")
+    p.add_argument("--json")
+    return p
+
+
+def main_args(args) -> int:
+    device = resolve_device(args.device)
+    counts = [int(float(v)) for v in args.particles.split(",") if v.strip()]
+    result = run(device, counts, args.min_wall, not args.no_example, progress=lambda s: print(s, file=sys.stderr))
+    print(markdown(result))
+    write_result(result, args.json, echo=False)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
