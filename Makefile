@@ -17,7 +17,7 @@ $(STAMP): setup.py constraints.txt
 	$(BIN)/pip install -c constraints.txt -e '.[$(EXTRAS)]'
 	touch $(STAMP)
 
-# ~1.5 min of compiler time on 2 cores; skipped with a message where cmake or a compiler is missing
+# about 1m47 of CPU time (2 cores); skipped with a message where cmake or a compiler is missing
 $(SI_STAMP): interfaces/build_simulation_interfaces.sh $(wildcard interfaces/simulation_interfaces/*/*) \
 		interfaces/simulation_interfaces/CMakeLists.txt | $(STAMP)
 	bash interfaces/build_simulation_interfaces.sh $(VENV)
