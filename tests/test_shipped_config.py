@@ -7,8 +7,6 @@ the node's real names where it does not (RViz2, Foxglove, launch_ros are not ins
 
 import importlib.util
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import rclpy
@@ -134,11 +132,12 @@ def test_the_launch_file_declares_its_arguments_and_builds_the_node_parameters()
         assert [a.node_executable for a in actions] == ["hetfluid_node", "rviz2"]
 
 
-def test_help_prints_the_parameters_and_exits_without_starting(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "hetfluid_ros.ros.node", "--help"], capture_output=True, text=True,
-                       timeout=120, cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+def test_help_prints_the_parameters_and_exits_without_starting(capsys):
+    from hetfluid_ros.ros import node
+
+    assert node.main(["hetfluid_node", "--help"]) == 0  # the console script exits with this
+    out = capsys.readouterr()
     for d in P.NODE_PARAMS:
-        assert f"  {d.name}" in r.stdout, d.name
-    assert "solver.spacing" in r.stdout and "params-file" in r.stdout
-    assert "building scene" not in r.stdout + r.stderr  # it did not start a simulation
+        assert f"  {d.name}" in out.out, d.name
+    assert "solver.spacing" in out.out and "params-file" in out.out
+    assert "building scene" not in out.out + out.err and not rclpy.ok()  # no ROS context, no simulation

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from geometry_msgs.msg import Quaternion, Transform, TransformStamped, Twist, Vector3, Wrench, WrenchStamped
+from geometry_msgs.msg import TransformStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 
 from ..io import convert
@@ -68,17 +68,28 @@ def body_states(world, prefix: str = "") -> BodyStates:
     return BodyStates(chosen, [prefix + n for n in chosen], *sel)
 
 
-def _vec(v) -> Vector3:
-    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+def _set_vec(target, values) -> None:
+    target.x, target.y, target.z = values
 
+
+def _set_stamp(header, stamp_ns: int, frame_id: str) -> None:
+    header.stamp.sec, header.stamp.nanosec = divmod(int(stamp_ns), convert.NS_PER_S)
+    header.frame_id = frame_id
+
+
+# The builders fill default-constructed messages in place (one construction per message, Python floats
+# from tolist()): with hundreds of bodies a frame they run every frame on the simulation thread.
 
 def tf_message(stamp_ns: int, parent: str, s: BodyStates):
     """``/tf``: one TransformStamped (parent -> body frame) per dynamic body."""
     out = []
-    for child, p, q in zip(s.frames, s.origin, s.quat):
-        out.append(TransformStamped(header=convert.header(stamp_ns, parent), child_frame_id=child,
-                                    transform=Transform(translation=_vec(p), rotation=Quaternion(
-                                        x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))))
+    for child, p, q in zip(s.frames, s.origin.tolist(), s.quat.tolist()):
+        t = TransformStamped(child_frame_id=child)
+        _set_stamp(t.header, stamp_ns, parent)
+        _set_vec(t.transform.translation, p)
+        r = t.transform.rotation
+        r.x, r.y, r.z, r.w = q
+        out.append(t)
     return TFMessage(transforms=out)
 
 
@@ -90,12 +101,17 @@ def odometry(stamp_ns: int, parent: str, s: BodyStates) -> list:
     state is exact.
     """
     v_origin = s.velocity + np.cross(s.omega, s.origin - s.com) if len(s.names) else s.velocity
-    v_body, w_body = s.to_body(v_origin), s.to_body(s.omega)
+    v_body, w_body = s.to_body(v_origin).tolist(), s.to_body(s.omega).tolist()
     out = []
-    for k, child in enumerate(s.frames):
-        m = Odometry(header=convert.header(stamp_ns, parent), child_frame_id=child)
-        m.pose.pose = convert.pose(s.origin[k], s.quat[k])
-        m.twist.twist = Twist(linear=_vec(v_body[k]), angular=_vec(w_body[k]))
+    for child, p, q, v, w in zip(s.frames, s.origin.tolist(), s.quat.tolist(), v_body, w_body):
+        m = Odometry(child_frame_id=child)
+        _set_stamp(m.header, stamp_ns, parent)
+        pose = m.pose.pose
+        _set_vec(pose.position, p)
+        o = pose.orientation
+        o.x, o.y, o.z, o.w = q
+        _set_vec(m.twist.twist.linear, v)
+        _set_vec(m.twist.twist.angular, w)
         out.append(m)
     return out
 
@@ -103,6 +119,11 @@ def odometry(stamp_ns: int, parent: str, s: BodyStates) -> list:
 def wrenches(stamp_ns: int, s: BodyStates) -> list:
     """``~/bodies/wrenches``: the fluid's force and torque about the centre of mass on each dynamic
     body, mean over the frame, in the body's axes (header.frame_id = the body frame)."""
-    f_body, t_body = s.to_body(s.force), s.to_body(s.torque)
-    return [WrenchStamped(header=convert.header(stamp_ns, child), wrench=Wrench(force=_vec(f), torque=_vec(t)))
-            for child, f, t in zip(s.frames, f_body, t_body)]
+    out = []
+    for child, f, t in zip(s.frames, s.to_body(s.force).tolist(), s.to_body(s.torque).tolist()):
+        m = WrenchStamped()
+        _set_stamp(m.header, stamp_ns, child)
+        _set_vec(m.wrench.force, f)
+        _set_vec(m.wrench.torque, t)
+        out.append(m)
+    return out

@@ -60,6 +60,7 @@ SERVICE_TIMEOUT_S = 60.0
 CLOUD_QUEUE_DEPTH = 2  # snapshots waiting for the cloud thread; a full queue drops the oldest
 STATUS_TICK_S = 0.1  # wall-clock check that ~/status keeps its rate while a frame takes long
 CLOUD_KEYS = ("cloud", "rigid")
+LAZY_KEYS = ("tf", "odometry", "wrenches")  # one message per body: built only for a subscriber or a recording
 _MSG_TYPES = {"cloud": PointCloud2, "rigid": PointCloud2, "poses": PoseArray, "markers": MarkerArray,
               "tf": tf_message.TFMessage, "odometry": Odometry, "wrenches": WrenchStamped,
               "status": DiagnosticArray, "clock": Clock}
@@ -469,6 +470,7 @@ class HetfluidNode(Node):
 
     def _publish_outputs(self, keys, record: bool = True) -> None:
         """Publish (and record) the outputs due; the clouds go to the cloud thread as a snapshot."""
+        keys = [k for k in keys if k not in LAZY_KEYS or self._wanted(k, record)]
         if not keys:
             return
         try:  # everything is checked before anything goes out: a non-finite frame publishes nothing
@@ -484,6 +486,11 @@ class HetfluidNode(Node):
             self._emit(key, msg, record)
         if clouds is not None:
             self._clouds.submit(clouds)
+
+    def _wanted(self, key: str, record: bool) -> bool:
+        """Whether anyone takes the messages of ``key``: the recording, or a subscriber."""
+        pub = self._pubs.get(key)
+        return (record and self.recorder is not None) or (pub is not None and pub.get_subscription_count() > 0)
 
     def _emit_cloud(self, key, msg, record: bool, stamp_ns: int) -> None:
         """Cloud thread: publish and record one built cloud (the frame's stamp, not the runner's by now)."""
