@@ -12,8 +12,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from hetfluid_ros.ros import marker_parsing as mp
 from hetfluid_ros.ros import parameters as P
-from hetfluid_ros.ros.runner import (FLUID_ADD, RESET, SET_STATE, SPAWN, OutputSettings, SimRunner, build_outputs, build_world,
-                                     due_outputs, period_frames)
+from hetfluid_ros.ros.runner import (FLUID_ADD, RESET, SET_STATE, SPAWN, OutputSettings, SimRunner, build_outputs,
+                                     build_world, due_outputs, period_frames)
 from hetfluid_ros.sim.rigid.spec import BodySpec
 from hetfluid_ros.sim.scenes import load_scene
 
