@@ -70,12 +70,7 @@ def serve_simulation_interfaces(node):
     return SimulationServices(node)
 
 
-# -- request translation (no node: tested directly) -------------------------------------------------
-def split_entity(name: str) -> tuple[str, int]:
-    """Entity name -> (marker ns, id): ``crate/3`` -> ('crate', 3); ``crate`` -> ('crate', 0)."""
-    return convert.split_body_name(name)
-
-
+# -- request translation (pure functions) ------------------------------------------------------------
 def spawn_name(request, taken) -> str:
     """The body name a SpawnEntity request gets (``ns/id``), given the names ``taken``; Refused if none."""
     base = request.name.strip("/")
@@ -87,7 +82,7 @@ def spawn_name(request, taken) -> str:
         base = "entity"
     if any(c.isspace() for c in base):
         raise Refused(si_srv.SpawnEntity.Response.NAME_INVALID, f"name {base!r} contains white space")
-    ns, mid = split_entity(base)
+    ns, mid = convert.split_body_name(base)
     name = f"{ns}/{mid}"
     if name not in taken:
         return name
@@ -109,7 +104,7 @@ def spawn_marker(request, name: str, frame_id: str) -> Marker:
         parse_pose(request.initial_pose.pose)
     except RequestError as exc:
         raise Refused(codes.INVALID_POSE, f"initial_pose: {exc}") from None
-    ns, mid = split_entity(name)
+    ns, mid = convert.split_body_name(name)
     m = Marker(ns=ns, id=mid, action=Marker.ADD, pose=request.initial_pose.pose)
     m.header.frame_id = frame_id
     if request.uri:
@@ -277,7 +272,7 @@ class SimulationServices:
         response.result.error_message = r.reason
 
     def _delete_entity(self, request, response):
-        ns, mid = split_entity(request.entity)
+        ns, mid = convert.split_body_name(request.entity)
         self._apply(SPAWN, MarkerArray(markers=[Marker(ns=ns, id=mid, action=Marker.DELETE)]),
                     si_msg.Result.RESULT_NOT_FOUND)
 
