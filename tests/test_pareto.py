@@ -12,8 +12,7 @@ from hetfluid_ros.io.png import read_png, read_png_text
 @pytest.fixture(scope="module")
 def quick_sweep():
     # dam break at a/9 and a/12 plus cfl 0.8; the ball's bounce at t_c/28 and t_c/112 (about 9 s CPU)
-    return pareto.run(["dam_break", "restitution", "impact_pressure"], "cpu", "quick", echo=lambda _: None,
-                      precompile=False)
+    return pareto.run(["dam_break", "restitution"], "cpu", "quick", echo=lambda _: None, precompile=False)
 
 
 def test_quick_sweep_shape_and_error_falls_with_resolution(quick_sweep):
@@ -36,8 +35,20 @@ def test_quick_sweep_shape_and_error_falls_with_resolution(quick_sweep):
             assert x["pareto"] or any(f[cost] <= x[cost] and f["error"] <= x["error"] for f in front)
     dam = r["cases"]["dam_break"]["runs"]
     assert dam[1]["particles"] > dam[0]["particles"] and dam[2]["label"] == "cfl=0.8"
-    if "impact_pressure" not in pareto.sweeps():
-        assert "skipped" in r["cases"]["impact_pressure"]
+
+
+def test_a_case_not_yet_written_is_skipped_with_its_reason(monkeypatch):
+    monkeypatch.setattr(pareto, "impact_module", lambda: None)
+    r = pareto.run(["impact_pressure"], "cpu", "quick", echo=lambda _: None, precompile=False)
+    assert "validate_impact" in r["cases"]["impact_pressure"]["skipped"] and "impact_pressure" not in pareto.sweeps()
+
+
+def test_impact_pressure_sweep_when_the_case_exists():
+    sweep = pareto.sweeps().get("impact_pressure")
+    if pareto.impact_module() is None:
+        pytest.skip("no validate_impact yet")
+    assert len(sweep.levels["default"]) >= 4 and sweep.error == "max_peak_error"
+    assert any(f == "density_diffusion" for f, _, _ in sweep.factors)  # delta-SPH on, where the solver has it
 
 
 def test_pareto_front_keeps_only_undominated_points():
