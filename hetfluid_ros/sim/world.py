@@ -143,7 +143,7 @@ class World:
         while True:
             self._snapshot.copy_from(self.state)
             body_snapshot = rigid.snapshot()
-            rigid.hydro.begin_frame(rigid.arrays.n)
+            rigid.hydro.begin_frame(rigid.buffers, rigid.arrays.n)
             self.solver.reset_monitors()
             substeps, dt, bad_bodies, info = self._advance(frame_dt, check=retries > 0)
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0

@@ -78,19 +78,34 @@ def accumulate_wrench(point_start: wp.array(dtype=int), point_count: wp.array(dt
     impulse_t[k] = impulse_t[k] + dt * t
 
 
+@wp.kernel
+def scatter_add_wrench(rows: wp.array(dtype=int), window_f: wp.array(dtype=wp.vec3d),
+                       window_t: wp.array(dtype=wp.vec3d), frame_f: wp.array(dtype=wp.vec3d),
+                       frame_t: wp.array(dtype=wp.vec3d)):
+    """Frame totals (per packed body) += the window's totals (per active body)."""
+    k = wp.tid()
+    frame_f[rows[k]] = frame_f[rows[k]] + window_f[k]
+    frame_t[rows[k]] = frame_t[rows[k]] + window_t[k]
+
+
 class HydroWrench:
-    """Accumulates the fluid's impulse on the active bodies of each window into per-body totals."""
+    """Accumulates the fluid's impulse on the active bodies of each window into per-body frame totals,
+    on the device (no host read until the frame's mean is asked for). Launches go through the rigid
+    solver's LaunchCache, like the substep's own."""
 
     def __init__(self, device):
         self.device = device
-        self._impulse = np.zeros((0, 6))  # per packed dynamic body: force, torque impulse [N s, N m s]
         self._time = 0.0
-        self._dev_f = self._dev_t = None
-        self._scratch_f = self._scratch_t = None
+        self._frame_f = self._frame_t = None  # (n packed bodies,) impulse [N s], [N m s]
+        self._dev_f = self._dev_t = None  # (k active bodies,) this window's
 
-    def begin_frame(self, n_bodies: int) -> None:
+    def begin_frame(self, buffers, n_bodies: int) -> None:
         """Start a frame (also a retried one) for ``n_bodies`` packed dynamic bodies."""
-        self._impulse = np.zeros((n_bodies, 6))
+        self._frame_f = buffers.get("hydro_frame_f", n_bodies, wp.vec3d)
+        self._frame_t = buffers.get("hydro_frame_t", n_bodies, wp.vec3d)
+        if n_bodies:
+            self._frame_f.zero_()
+            self._frame_t.zero_()
         self._time = 0.0
 
     def begin_window(self, buffers, k: int) -> None:
@@ -103,9 +118,9 @@ class HydroWrench:
 
     def add_samples(self, rigid, dt: float) -> None:
         """'boundary' coupling: the sample forces of this substep (already computed)."""
-        wp.launch(accumulate_wrench, rigid.body_count,
-                  [rigid.b_sample_start, rigid.b_sample_count, rigid.p_force, rigid.p_force, 0, rigid.p_lever,
-                   wp.float64(dt), self._dev_f, self._dev_t], device=self.device)
+        rigid.launches.launch("hydro_samples", accumulate_wrench, rigid.body_count, [
+            rigid.b_sample_start, rigid.b_sample_count, rigid.p_force, rigid.p_force, 0, rigid.p_lever,
+            rigid._d(dt), self._dev_f, self._dev_t])
 
     def add_spheres(self, rigid, fluid, state, dt: float) -> None:
         """'dem' coupling: the fluid part of this substep's sphere forces."""
@@ -113,22 +128,23 @@ class HydroWrench:
         f = rigid.buffers.get("hydro_sphere_f", S, wp.vec3d)
         t = rigid.buffers.get("hydro_sphere_t", S, wp.vec3d)
         cfg = rigid.config
-        wp.launch(sphere_fluid_forces, S,
-                  [rigid.sx, rigid.sv, rigid.s_body, rigid.sw, rigid.b_radius, rigid.b_sphere_mass,
-                   rigid.b_restitution, fluid.fluid_hash.id, state.x, state.v, 0.5 * cfg.spacing,
-                   rigid.model.particle_mass, rigid.fluid_omega2, cfg.max_separation_speed, 1.0 / dt, f, t],
-                  device=self.device)
-        wp.launch(accumulate_wrench, rigid.body_count,
-                  [rigid.b_sphere_start, rigid.b_sphere_count, f, t, 1, rigid.s_lever, wp.float64(dt),
-                   self._dev_f, self._dev_t], device=self.device)
+        rigid.launches.launch("hydro_sphere_forces", sphere_fluid_forces, S, [
+            rigid.sx, rigid.sv, rigid.s_body, rigid.sw, rigid.b_radius, rigid.b_sphere_mass, rigid.b_restitution,
+            fluid.fluid_hash.id, state.x, state.v, 0.5 * cfg.spacing, rigid.model.particle_mass,
+            rigid.fluid_omega2, cfg.max_separation_speed, 1.0 / dt, f, t])
+        rigid.launches.launch("hydro_spheres", accumulate_wrench, rigid.body_count, [
+            rigid.b_sphere_start, rigid.b_sphere_count, f, t, 1, rigid.s_lever, rigid._d(dt), self._dev_f, self._dev_t])
 
-    def end_window(self, active: np.ndarray, window_s: float) -> None:
-        """Add the window's device totals to the active bodies' frame totals."""
+    def end_window(self, buffers, active: np.ndarray, window_s: float) -> None:
+        """Add the window's totals to the active bodies' frame totals (on the device)."""
         self._time += window_s
-        if len(active) and self._dev_f is not None and len(self._dev_f):
-            self._impulse[active, :3] += self._dev_f.numpy()
-            self._impulse[active, 3:] += self._dev_t.numpy()
+        if len(active) and self._dev_f is not None and len(self._dev_f) and self._frame_f is not None:
+            rows = buffers.put("hydro_rows", np.asarray(active, np.int32), int)
+            wp.launch(scatter_add_wrench, len(active), [rows, self._dev_f, self._dev_t, self._frame_f, self._frame_t],
+                      device=self.device)
 
     def mean(self) -> np.ndarray:
-        """(n, 6) mean force [N] and torque about the COM [N m] over the frame, world axes."""
-        return self._impulse / self._time if self._time > 0 else np.zeros_like(self._impulse)
+        """(n, 6) mean force [N] and torque about the COM [N m] over the frame, world axes (one host read)."""
+        if self._frame_f is None or not len(self._frame_f) or self._time <= 0:
+            return np.zeros((0 if self._frame_f is None else len(self._frame_f), 6))
+        return np.concatenate([self._frame_f.numpy(), self._frame_t.numpy()], axis=1) / self._time

@@ -713,7 +713,7 @@ class RigidSolver:
             a.q[ids] = self.bq.numpy()
             a.v[ids] = self.bv.numpy()
             a.w[ids] = self.bw.numpy()
-        self.hydro.end_window(self._active, frame_dt)
+        self.hydro.end_window(self.buffers, self._active, frame_dt)
         if bad == 0:
             self._update_separating()
             self._update_sleep(frame_dt)
