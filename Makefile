@@ -28,8 +28,9 @@ $(SI_STAMP): interfaces/build_simulation_interfaces.sh $(wildcard interfaces/sim
 demo: $(SI_STAMP)
 	$(BIN)/python -m hetfluid_ros.ros.demo --out out
 
+# every core: files are spread over pytest-xdist workers (a file's tests stay together, in order)
 test: $(SI_STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 clean:
 	rm -rf $(VENV) out

@@ -44,8 +44,9 @@ setup(
                        "ros-jazzy-ament-package>=0.16,<1", "ros-jazzy-python-cmake-module>=0.11,<1",
                        "catkin_pkg>=1.0,<2"],
         # rosbags: an independent ROS 2 bag/MCAP reader that checks our recordings decode;
-        # colcon: tests/test_colcon_build.py builds the package the way a ROS user does
-        "test": ["pytest>=8,<10", "rosbags>=0.11,<0.12", "hypothesis>=6.100,<7", "colcon-core>=0.17,<1",
+        # colcon: tests/test_colcon_build.py builds the package the way a ROS user does;
+        # pytest-xdist: `make test` runs the suite on every core (one file per worker at a time)
+        "test": ["pytest>=8,<10", "pytest-xdist>=3.5,<4", "rosbags>=0.11,<0.12", "hypothesis>=6.100,<7", "colcon-core>=0.17,<1",
                  "colcon-ros>=0.5,<1"],
         # plot: figures with axis titles, legends and colour bars (the built-in plotter is the fallback)
         "plot": ["matplotlib>=3.8,<4"],
