@@ -75,18 +75,27 @@ SEPARATED_OVERLAP = 0.05  # a "separating" body is apart once its deepest body o
 
 
 class _Buffers:
-    """Device arrays that grow on demand and are reused (views of the requested length)."""
+    """Device arrays that grow on demand and are reused (views of the requested length).
+
+    The view of a length is kept and handed out again while the length stays: slicing a Warp
+    array costs tens of microseconds, and replayed launches (:mod:`..launches`) see an unchanged
+    argument only in the same object."""
 
     def __init__(self, device):
         self.device = device
         self._arrays: dict = {}
+        self._views: dict = {}
 
     def get(self, name: str, n: int, dtype):
+        view = self._views.get(name)
+        if view is not None and view.shape[0] == n:
+            return view
         arr = self._arrays.get(name)
         if arr is None or arr.shape[0] < n:
             arr = wp.zeros(max(n, 16, 0 if arr is None else 2 * arr.shape[0]), dtype=dtype, device=self.device)
             self._arrays[name] = arr
-        return arr[:n] if n else arr[:0]
+        view = self._views[name] = arr[:n] if n else arr[:0]
+        return view
 
     def put(self, name: str, values: np.ndarray, dtype):
         arr = self.get(name, len(values), dtype)
@@ -511,7 +520,6 @@ class RigidSolver:
         self.any_separating = bool(a.separating[active].any())
         self.b_separating = buf.put("b_separating", a.separating[active].astype(np.int32), int)
         self.hydro.begin_window(buf, k)
-        self.launches.clear()  # buffers may have been reallocated
         self._f64.clear()
 
     def _upload_layout(self, active: np.ndarray, resident: np.ndarray) -> None:
