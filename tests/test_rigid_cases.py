@@ -77,7 +77,10 @@ def test_bodies_spawned_overlapping_separate_gently():
     w.add_body(BodySpec("a", "box", (0.1, 0.1, 0.1), position=(0.0, 0.0, 0.3)))
     q = (0.1, 0.2, 0.3, 0.93)  # tilted, so the two sphere lattices do not interlock
     w.add_body(BodySpec("b", "box", (0.1, 0.1, 0.1), position=(0.07, 0.0, 0.3), orientation=q))
-    for _ in range(30):
+    w.add_body(BodySpec("far", "box", (0.05, 0.05, 0.05), position=(3.0, 0.0, 0.3)))  # flies free meanwhile
+    w.step_frame()
+    assert w.rigid.any_separating and w.last_frame_info()["cpu_bodies"] == 1  # both kinds in one window
+    for _ in range(29):
         w.step_frame()
     v = np.linalg.norm(w.body_velocities()[0], axis=1)
     assert v.max() < 2.0 * w.model.config.max_separation_speed

@@ -678,8 +678,8 @@ class RigidSolver:
                              self.b_sphere_count, self.s_force, self.s_torque, self.s_lever, self.b_sample_start,
                              self.b_sample_count, self.p_force, self.p_lever, self.b_force, self.b_torque])
         if self.any_separating:
-            wp.copy(self.bv_start, self.bv)
-            wp.copy(self.bw_start, self.bw)
+            wp.copy(self.bv_start, self.bv, count=self.body_count)  # the active ones; free bodies follow them
+            wp.copy(self.bw_start, self.bw, count=self.body_count)
         self.launches.launch("integrate_bodies", integrate_bodies, self.body_count, [self.bx, self.bq, self.bv,
                              self.bw, self.b_force, self.b_torque, self.b_inv_mass, self.b_inertia,
                              self.b_inv_inertia, self._gravity_d, self._d(dt), self.integrator,
