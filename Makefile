@@ -17,11 +17,11 @@ $(STAMP): setup.py constraints.txt
 	$(BIN)/pip install -c constraints.txt -e '.[$(EXTRAS)]'
 	touch $(STAMP)
 
-# about 1m47 of CPU time (2 cores); skipped with a message where cmake or a compiler is missing
+# about 1m47 of CPU time (2 cores); the script writes the stamp once built, and says why it skips
+# (no cmake or compiler: then every make says so again, and builds it once they are installed)
 $(SI_STAMP): interfaces/build_simulation_interfaces.sh $(wildcard interfaces/simulation_interfaces/*/*) \
 		interfaces/simulation_interfaces/CMakeLists.txt | $(STAMP)
 	bash interfaces/build_simulation_interfaces.sh $(VENV)
-	touch $(SI_STAMP)
 
 # The node, headless, on the demo scene: bodies spawned through its ~/spawn topic, recorded to
 # out/demo.mcap, rendered to out/demo.png and out/demo.gif (GPU if present, else a ~1 min CPU run).

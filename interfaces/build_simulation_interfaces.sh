@@ -24,4 +24,5 @@ cmake -S "$src" -B "$build" -DCMAKE_INSTALL_PREFIX="$venv" -DPython3_EXECUTABLE=
   -DBUILD_TESTING=OFF > "$build.log" 2>&1 || { tail -30 "$build.log"; exit 1; }
 cmake --build "$build" -j "$(nproc)" >> "$build.log" 2>&1 || { tail -30 "$build.log"; exit 1; }
 cmake --install "$build" >> "$build.log" 2>&1 || { tail -30 "$build.log"; exit 1; }
+touch "$venv/.simulation_interfaces"  # make's stamp: built
 echo "simulation_interfaces: generated and installed into $venv in $(( $(date +%s) - start )) s (log: $build.log)"
