@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", help="device for --resimulate (default: the recording's)")
     p.add_argument("--frames", type=int, help="frames to resimulate (default: as many as recorded)")
     p.add_argument("--compare", action="store_true",
-                   help="with --resimulate: compare the new body poses and clouds with the recorded ones")
+                   help="with --resimulate: compare the new body poses, clouds and wrenches with the recorded ones")
     p.add_argument("--rate", type=float, default=1.0, help="republish speed factor (default 1 = recorded pace)")
     p.add_argument("--inputs-only", action="store_true", help="republish only the request topics")
     p.add_argument("--topics", nargs="+", help="republish only these topics")
@@ -256,25 +256,31 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
 
 
 def compare_recordings(a, b) -> dict:
-    """Compare body poses and fluid clouds of two recordings stamp by stamp (exact equality)."""
+    """Compare body poses, fluid clouds and the bodies' fluid wrenches of two recordings stamp by stamp
+    (exact equality; wrenches keyed by stamp and body frame)."""
     from ..io import convert
 
     meta_a = mcap_read.read_metadata(a)
     topics = json.loads(meta_a["hetfluid"]["topics"])
     summary_a = meta_a.get("hetfluid.summary", {})
     out = {"equal": True, "compared": 0, "message": ""}
-    for key in ("poses", "cloud"):
+    for key in ("poses", "cloud", "wrenches"):
         topic = topics.get(key)
         if topic is None:
             continue
-        msgs = [{convert.ns_from_time(m.message.header.stamp): m.message for m in mcap_read.iter_messages(p, [topic])}
+        msgs = [{_compare_key(key, m.message): m.message for m in mcap_read.iter_messages(p, [topic])}
                 for p in (a, b)]
         common = sorted(set(msgs[0]) & set(msgs[1]))
         # a live node drops clouds its cloud thread could not keep up with, and says how many
         dropped = int(summary_a.get("clouds_dropped", 0)) if key == "cloud" else 0
         missing = len(msgs[1]) - len(common)
+        last_a = max((k[0] if isinstance(k, tuple) else k for k in msgs[0]), default=None)
+        cut_tail = key == "wrenches" and len(common) == len(msgs[0]) and all(
+            k[0] >= last_a for k in set(msgs[1]) - set(msgs[0]))  # an unfinished file cut inside its last frame
         if len(common) == len(msgs[0]) and 0 < missing <= dropped:
             out["message"] += f"{topic}: {missing} clouds the live node dropped are not compared. "
+        elif cut_tail and missing:
+            out["message"] += f"{topic}: {missing} wrenches of the last recorded frame are missing (cut off). "
         elif len(common) != len(msgs[0]) or len(common) != len(msgs[1]):
             out["equal"] = False
             out["message"] += f"{topic}: {len(msgs[0])} vs {len(msgs[1])} messages ({len(common)} stamps common). "
@@ -284,6 +290,8 @@ def compare_recordings(a, b) -> dict:
                 pa, qa = convert.pose_array_to_numpy(ma)
                 pb, qb = convert.pose_array_to_numpy(mb)
                 same = pa.shape == pb.shape and (pa == pb).all() and (qa == qb).all()
+            elif key == "wrenches":
+                same = ma.wrench == mb.wrench
             else:
                 same = bytes(ma.data) == bytes(mb.data)
             out["compared"] += 1
@@ -292,9 +300,16 @@ def compare_recordings(a, b) -> dict:
                 out["message"] += f"{topic}: differs at stamp {stamp} ns. "
                 break
     if out["equal"]:
-        out["message"] = f"identical: {out['compared']} pose and cloud messages compared bit for bit" + \
+        out["message"] = f"identical: {out['compared']} pose, cloud and wrench messages compared bit for bit" + \
             (f" ({out['message'].strip()})" if out["message"] else "")
     return out
+
+
+def _compare_key(key: str, msg):
+    from ..io import convert
+
+    stamp = convert.ns_from_time(msg.header.stamp)
+    return (stamp, msg.header.frame_id) if key == "wrenches" else stamp  # one wrench per body per frame
 
 
 def extract_inputs(in_path, out_path) -> int:
