@@ -64,8 +64,10 @@ def measure(scene: Path, device: str, window_s: float, mcap: str | None, warmup_
             rclpy.spin_once(node, timeout_sec=0.05)
         clouds = [t for t in arrivals if t_start <= t <= t_start + window_s]
         clouds_be = [t for t in best_effort if t_start <= t <= t_start + window_s]
+        # one entry per status period (the wall-clock fill-ins during a long frame repeat the last rates)
         running = [v for m in statuses for s in m.status for v in [diagnostic_values(s)]
-                   if s.name == "hetfluid: simulation" and float(v.get("frames_per_s", 0)) > 0]
+                   if s.name == "hetfluid: simulation" and float(v.get("frames_per_s", 0)) > 0
+                   and "in progress" not in s.message]
         # the node's own rates over its last status periods in the window (wall time)
         recent = running[-max(1, int(window_s * STATUS_HZ) - 1):]
         steps = [float(v["steps_per_s"]) for v in recent]
