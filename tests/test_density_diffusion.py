@@ -73,3 +73,32 @@ def test_impact_pressure_case_registers_the_surge_on_the_far_wall():
     assert p1["peak"] > 0.5  # p*: 1.08 here, 0.41 with viscosity 0.5, experiment 2.84
     t = np.array(r["series"]["t_star"])
     assert all(np.all(np.array(r["series"][n])[t < 1.5] == 0.0) for n in ("P1", "P3", "P4"))
+
+
+def separating_blocks(mode):
+    """Two blocks in zero gravity pulled apart at 0.5 m/s each, 0.1 s later: (world, lowest pressure)."""
+    world = World(parse_scene({"parameters": {"spacing": DX, "viscosity": 0.0, "gravity": [0, 0, 0],
+                                              "density_diffusion": 0.1, "negative_pressure": mode},
+                               "fluid": [{"box": {"lo": [0, 0, 0], "hi": [0.1, 0.1, 0.1]}, "velocity": [-0.5, 0, 0]},
+                                         {"box": {"lo": [0.1, 0, 0], "hi": [0.2, 0.1, 0.1]},
+                                          "velocity": [0.5, 0, 0]}]}).finalize("cpu"))
+    lowest = 0.0
+    for _ in range(6):
+        world.step_frame()
+        lowest = min(lowest, float(world.pressures().min()))
+    return world, lowest
+
+
+def test_negative_pressure_holds_separating_fluid_together_without_clumping():
+    """'allow': the stretched interface goes into tension (-2.5 kPa) and slows the separation
+    (0.42 m/s, measured); Monaghan's term keeps pairs apart (closest 0.83 dx). Negative control:
+    'clamp' lets the blocks fly apart at 0.5 m/s, with no pressure below 0."""
+    held, lowest = separating_blocks("allow")
+    free, lowest_clamped = separating_blocks("clamp")
+    x, v = held.positions(), held.velocities()
+    right = np.arange(len(x)) >= len(x) // 2
+    assert lowest < -1000.0 and lowest_clamped == 0.0
+    assert v[right, 0].mean() < 0.46
+    assert free.velocities()[right, 0].mean() == pytest.approx(0.5, abs=1e-3)
+    gaps = np.linalg.norm(x[:, None] - x[None], axis=2) + np.eye(len(x))
+    assert gaps.min() > 0.5 * DX

@@ -159,6 +159,9 @@ def predict_velocity(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt:
 
 
 @wp.kernel
-def integrate_density(rho: wp.array(dtype=float), drho: wp.array(dtype=float), dt: float):
+def integrate_density(rho: wp.array(dtype=float), drho: wp.array(dtype=float), dt: float, floor: float):
+    """rho += d rho/dt dt, not below ``floor`` [kg/m^3] (rho0 while pressure is clamped at 0: below
+    rho0 the EOS carries no pressure, so a density debt would let particles run into each other
+    before they push back; an H/30 dam break blew up where its splash fell back, t = 0.74 s)."""
     i = wp.tid()
-    rho[i] = rho[i] + drho[i] * dt
+    rho[i] = wp.max(rho[i] + drho[i] * dt, floor)

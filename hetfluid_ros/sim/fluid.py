@@ -348,7 +348,10 @@ class FluidSolver:
                              self.isolated_density, dt, self.integrator, self.speed_limit, self.max_speed,
                              self.max_accel, self.bad_count, self.runaway])
         if self.continuity:
-            self.launches.launch("integrate_density", integrate_density, n, [state.rho, self.drho, dt])
+            # clamped: no density below rho0 (density_diffusion.integrate_density); negative pressure
+            # allowed: none below half of it, where p/rho^2 would grow without bound
+            floor = self.model.rest_density * (1.0 if self.clamp_pressure else 0.5)
+            self.launches.launch("integrate_density", integrate_density, n, [state.rho, self.drho, dt, floor])
         bnd, m = self.boundary, self.model
         if bnd.count:
             self.launches.launch("enforce_walls", enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid,
