@@ -34,3 +34,17 @@ def test_paper_figures_are_the_papers():
     for key, speedup in paper.PAPER_TABLE3.items():
         assert abs(paper.PAPER_TABLE2[key][3] / paper.PAPER_TABLE1[key][1] - speedup) < 0.06
     assert paper.teapot_rain(8192, 400).bodies.__len__() == 400
+
+
+def test_results_split_by_mode_merge_into_one_table():
+    def result(modes, diff=None):
+        row = {"fluid": 4096, "bodies": 200, "modes": {m: {"ips": ips} for m, ips in modes.items()}}
+        if diff is not None:
+            row["max_pose_difference_m"] = diff
+        return {"device_name": "card", "cpu_name": "cpu", "frames": 2, "cpu_frames": 1, "reps": 3, "cpu_jobs": 12,
+                "configs": [row]}
+
+    merged = paper.merge_results([result({"gpu_all": 400.0, "heterogeneous": 1000.0}, 1e-12), result({"cpu": 8.0})])
+    (row,) = merged["configs"]
+    assert sorted(row["modes"]) == ["cpu", "gpu_all", "heterogeneous"] and row["max_pose_difference_m"] == 1e-12
+    assert row["speedup_het_over_gpu"] == 2.5 and row["speedup_gpu_over_cpu"] == 50.0

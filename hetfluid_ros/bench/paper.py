@@ -223,6 +223,32 @@ def _row(fluid: int, bodies: int, runs: dict) -> dict:
     return row
 
 
+def merge_results(results: list) -> dict:
+    """One result from runs of the same configurations split by mode (e.g. the GPU modes and the
+    cpu mode in separate calls): modes united per configuration, speed-ups recomputed."""
+    out = dict(results[0], configs=[])
+    rows: dict = {}
+    for result in results:
+        for row in result["configs"]:
+            key = (row["fluid"], row["bodies"])
+            merged = rows.setdefault(key, dict(row, modes={}))
+            merged["modes"].update(row["modes"])
+            if "max_pose_difference_m" in row:
+                merged["max_pose_difference_m"] = row["max_pose_difference_m"]
+        for k in ("cpu_frames", "cpu_jobs"):
+            if any(r["modes"].get("cpu") for r in result["configs"]):
+                out[k] = result[k]
+    for row in rows.values():
+        ips = {m: r["ips"] for m, r in row["modes"].items()}
+        for name, (a, b) in {"speedup_het_over_gpu": ("heterogeneous", "gpu_all"),
+                             "speedup_gpu_over_cpu": ("gpu_all", "cpu"),
+                             "speedup_het_over_cpu": ("heterogeneous", "cpu")}.items():
+            if a in ips and b in ips:
+                row[name] = ips[a] / ips[b]
+        out["configs"].append(row)
+    return out
+
+
 def _cpu_name() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -350,10 +376,17 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--cpu-jobs", type=int, default=1, help="cpu-mode runs in parallel processes (one core each)")
     p.add_argument("--quick", action="store_true", help="CF=512 RB=8, one run of one frame per mode (the test suite)")
     p.add_argument("--out", help="write paper_<card>.json, .md and .png here")
+    p.add_argument("--merge", nargs="+", metavar="JSON", help="no runs: merge saved results (split by mode) into --out")
     return p
 
 
 def main_args(args) -> int:
+    if args.merge:
+        result = merge_results([json.loads(Path(f).read_text()) for f in args.merge])
+        print(markdown(result))
+        for path in write_outputs(result, Path(args.out or ".")):
+            print(f"wrote {path}", file=sys.stderr)
+        return 0
     device = resolve_device(args.device)
     if args.quick:
         configs, frames, reps, cpu_frames, max_warmup = QUICK_CONFIGS, 1, 1, 1, QUICK_MAX_WARMUP
