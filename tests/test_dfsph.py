@@ -23,7 +23,7 @@ def test_dfsph_hydrostatic_density_pressure_floor_force(dfsph_column):
     world, tank, f = dfsph_column
     assert isinstance(world.solver, DFSPHSolver)
     assert f["density_error_mean"] <= 0.001  # target 0.1 %; WCSPH reads 0.6 % here
-    assert f["pressure_error"] < 0.05
+    assert f["pressure_error_mean"] < 0.05
     assert f["floor_force_error"] < 0.03
     assert count_escaped(world, tank) == 0
 

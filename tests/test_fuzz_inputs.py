@@ -259,7 +259,8 @@ def test_random_scenes_parse_or_name_the_problem(data):
         except ValueError as exc:
             assert str(exc)
         else:
-            assert model.fluid_count == sum(np.prod(np.maximum(1, np.round((f["hi"] - f["lo"]) / scene.config.spacing)))
+            # floor(extent / dx) per axis: the lattice fits inside each block (docs/scene_format.md)
+            assert model.fluid_count == sum(np.prod(np.floor((f["hi"] - f["lo"]) / scene.config.spacing + 1e-6))
                                             for f in scene.fluid)
 
 

@@ -1,10 +1,21 @@
-"""Fluid physics at --quick resolution: hydrostatics and the Koshizuka & Oka dam break."""
+"""Fluid physics at --quick resolution: hydrostatics (Tait and Mueller), the Koshizuka & Oka dam
+break and the Martin & Moyce residual column; each figure with a negative control that must fail."""
 
 import numpy as np
 import pytest
 
-from hetfluid_ros.bench.validate import (case_dam_break, count_escaped, hydrostatic_figures,
-                                         load_front_data, run_column)
+from hetfluid_ros.bench.validate import (case_dam_break, column_figures, count_escaped, hydrostatic_figures,
+                                         load_column_height_data, load_front_data, run_column, slope_error)
+
+
+# quick-resolution bounds (dx = 1 cm, a/12) over what the CPU measures (issue 8): pressure mean 2.2%
+# and max 11.8% (the layer just above h from the floor), front RMS 4.1% / max 8.5%, column height
+# RMS 11%; the default resolution's targets are in the README
+TAIT_PRESSURE_MEAN_BOUND = 0.035
+TAIT_PRESSURE_MAX_BOUND = 0.15
+DAM_FRONT_RMS_BOUND = 0.06
+DAM_FRONT_MAX_BOUND = 0.12
+DAM_HEIGHT_RMS_BOUND = 0.15
 
 
 @pytest.fixture(scope="module")
@@ -12,18 +23,58 @@ def tait_column():
     return run_column("cpu", quick=True, eos="tait", progress=False)
 
 
+def _figures_with(world, tank, rho=None, p=None):
+    """column_figures of the settled column with its density or pressure replaced."""
+    m = world.model
+    return column_figures(world.positions(), tank["rho_mean"] if rho is None else rho,
+                          tank["p_mean"] if p is None else p, tank, m.config.spacing, m.h, m.particle_mass,
+                          m.rest_density, m.config.eos, world.solver.stiffness, m.config.tait_gamma)
+
+
 def test_hydrostatic_tait_density_floor_force_pressure(tait_column):
     world, tank = tait_column
     f = hydrostatic_figures(world, tank)
-    assert f["density_error_mean"] < 0.01
-    assert f["floor_force_error"] < 0.03  # 2% at the default resolution; coarser here
-    assert f["pressure_error"] < 0.08  # 5% at the default resolution
+    assert f["density_error_mean"] < 0.005  # against the Tait column's own compression
+    assert f["floor_force_error"] < 0.01
+    assert f["pressure_error_mean"] < TAIT_PRESSURE_MEAN_BOUND
+    assert f["pressure_error_max"] < TAIT_PRESSURE_MAX_BOUND  # every interior layer, floor and surface included
     assert count_escaped(world, tank) == 0
+
+
+def test_a_biased_pressure_fails_the_layer_check(tait_column):
+    """Negative control: the settled column's pressures 5% high must fail the mean bound."""
+    world, tank = tait_column
+    bad = _figures_with(world, tank, p=1.05 * tank["p_mean"])
+    assert bad["pressure_error_mean"] > TAIT_PRESSURE_MEAN_BOUND
 
 
 def test_hydrostatic_column_is_at_rest(tait_column):
     world, _ = tait_column
     assert np.linalg.norm(world.velocities(), axis=1).max() < 0.1
+
+
+@pytest.fixture(scope="module")
+def mueller_column():
+    return run_column("cpu", quick=True, eos="mueller", progress=False)
+
+
+def test_mueller_column_follows_the_exponential_profile(mueller_column):
+    """Kelager's k = 3 m^2/s^2: g d / k ~ 0.5 over the column, so the ln(density) slope g/k is
+    far from that of a uniform fluid; no fluid leaks through the walls at this soft k."""
+    world, tank = mueller_column
+    f = hydrostatic_figures(world, tank)
+    k = world.model.config.mueller_stiffness
+    assert k == 3.0
+    assert slope_error(f["ln_density_slope"], k) < 0.05
+    assert count_escaped(world, tank) == 0
+
+
+def test_a_uniform_density_fails_the_mueller_slope_check(mueller_column):
+    """Negative control: the same particles with rho = rho0 everywhere miss the slope by 100%."""
+    world, tank = mueller_column
+    uniform = np.full(world.state.count, world.model.rest_density)
+    bad = _figures_with(world, tank, rho=uniform, p=np.zeros(world.state.count))
+    assert slope_error(bad["ln_density_slope"], world.model.config.mueller_stiffness) > 0.5
 
 
 @pytest.fixture(scope="module")
@@ -33,9 +84,27 @@ def dam_break_quick():
 
 def test_dam_break_front_matches_koshizuka_oka(dam_break_quick):
     r = dam_break_quick
-    assert r["front_rms_error_ko96"] < 0.15
+    assert r["front_points_scored"] == 8  # every KO96 point with 0 < T <= 3.1, T = 3.096 included
+    assert r["front_rms_error_ko96"] < DAM_FRONT_RMS_BOUND
+    assert r["front_max_error_ko96"] < DAM_FRONT_MAX_BOUND
     assert r["max_front_speed"] < 2.0  # Ritter bound
     assert r["fluid_escaped"] == 0
+
+
+def test_dam_break_column_height_matches_martin_moyce(dam_break_quick):
+    r = dam_break_quick
+    assert r["column_height_points_scored"] == 9  # tau = 0.56 .. 2.00 (T <= 3.1 is tau <= 2.19)
+    assert r["column_height_rms_error_mm52"] < DAM_HEIGHT_RMS_BOUND
+    h = np.array(r["column_height"])
+    assert h[0, 1] == pytest.approx(1.0, abs=1e-6)  # the initial column reads its full height
+
+
+def test_a_column_that_does_not_fall_fails_the_height_check(dam_break_quick):
+    """Negative control: H = 1 throughout misses Martin & Moyce by far more than the bound."""
+    mm = load_column_height_data()
+    mm = mm[mm[:, 0] <= 2.19]
+    rms = np.sqrt(np.mean(((1.0 - mm[:, 1]) / mm[:, 1]) ** 2))
+    assert rms > 3 * DAM_HEIGHT_RMS_BOUND
 
 
 def test_dam_break_front_advances_monotonically(dam_break_quick):

@@ -14,6 +14,7 @@ import numpy as np
 from ..sim.rigid.bodies import quat_to_matrix_np
 from ..sim.scenes import load_scene
 from ..sim.world import World
+from .surface import half_density_level, top_particle_level
 
 G = 9.81
 
@@ -31,50 +32,15 @@ def _body(world: World, name: str) -> int:
 
 
 # -- Archimedes ------------------------------------------------------------------------------------
-def water_level(x: np.ndarray, spacing: float, exclude_lo, exclude_hi, h: float | None = None,
-                mass: float | None = None, rest_density: float = 1000.0) -> float:
-    """Free-surface height [m] outside the excluded xy box.
-
-    With ``h`` and ``mass``: the SPH surface, the height where the kernel density sum_j m W_poly6
-    falls to half the rest density, averaged over probe columns on the lattice. Without them: the
-    mean over lattice columns of the top particle's z plus half a spacing. (The two differ by up
-    to half a spacing: the free-surface layers of weakly compressible SPH settle closer together.)
-    """
-    keep = ~np.all((x[:, :2] > exclude_lo) & (x[:, :2] < exclude_hi), axis=1)
-    x = x[keep]
-    cols = np.floor(x[:, :2] / spacing).astype(np.int64)
-    uniq, inv = np.unique(cols, axis=0, return_inverse=True)
-    top = np.full(len(uniq), -np.inf)
-    np.maximum.at(top, inv.ravel(), x[:, 2])
-    level = float(top.mean() + 0.5 * spacing)
-    if h is None or mass is None:
-        return level
-    from ..sim.kernels import poly6_np
-
-    lo, hi = x[:, :2].min(axis=0) + h, x[:, :2].max(axis=0) - h
-    probes = uniq[::max(1, len(uniq) // 40)] * spacing + 0.5 * spacing
-    probes = probes[np.all((probes > lo) & (probes < hi), axis=1)]
-    zs = level + np.linspace(-2.0, 2.0, 161) * spacing
-    found = []
-    for p in probes:
-        near = x[np.all(np.abs(x[:, :2] - p) < h, axis=1)]
-        q = np.stack([np.broadcast_to(p[0], zs.shape), np.broadcast_to(p[1], zs.shape), zs], axis=1)
-        rho = mass * poly6_np(np.linalg.norm(q[:, None, :] - near[None, :, :], axis=2), h).sum(axis=1)
-        below = np.flatnonzero(rho >= 0.5 * rest_density)
-        if len(below):
-            k = below.max()
-            if k + 1 < len(zs):
-                found.append(np.interp(0.5 * rest_density, [rho[k + 1], rho[k]], [zs[k + 1], zs[k]]))
-    return float(np.mean(found)) if found else level
-
-
 def floating_draft(device: str, quick: bool, coupling: str, duration: float | None = None,
                    overrides: dict | None = None) -> dict:
-    """Settle the floating_box scene and measure the box's mean draft over the last 40 %."""
-    spacing = 0.02 if quick else 0.01
-    scene = load_scene("floating_box", {"spacing": spacing, "coupling": coupling, **(overrides or {})})
-    spacing = scene.config.spacing  # an override's spacing: the surface is found on its lattice
+    """Settle the floating_box scene and measure the box's mean draft over the last 40 %, to the
+    SPH half-density surface (``draft``) and to the top particle's cell (``draft_top_particle``;
+    see :mod:`.surface`)."""
+    scene = load_scene("floating_box", {"spacing": 0.02 if quick else 0.01, "coupling": coupling,
+                                        **(overrides or {})})
     world = World(scene.finalize(device))
+    spacing = world.model.config.spacing
     spec = scene.bodies[0]
     w_box, _, h_box = spec.size
     s = spec.density / scene.config.rest_density
@@ -91,13 +57,14 @@ def floating_draft(device: str, quick: bool, coupling: str, duration: float | No
             c = pos[k_box]
             half = 0.5 * w_box + world.model.h
             x = world.positions().astype(np.float64)
-            level = water_level(x, spacing, c[:2] - half, c[:2] + half, world.model.h, world.model.particle_mass,
-                                world.model.rest_density)
-            drafts.append(level - (c[2] - 0.5 * h_box))
-            tops.append(level - water_level(x, spacing, c[:2] - half, c[:2] + half))
+            level = half_density_level(x, spacing, world.model.h, world.model.particle_mass,
+                                       world.model.rest_density, c[:2] - half, c[:2] + half)
+            bottom = c[2] - 0.5 * h_box
+            drafts.append(level - bottom)
+            tops.append(top_particle_level(x, spacing, c[:2] - half, c[:2] + half) - bottom)
             r = quat_to_matrix_np(quat[k_box:k_box + 1])[0]
             tilts.append(math.degrees(math.acos(min(1.0, abs(r[2, 2])))))
-    draft = float(np.mean(drafts))
+    draft, draft_top = float(np.mean(drafts)), float(np.mean(tops))
     target = s * h_box
     settled = lift[int(0.6 * frames):]
     early = lift[:max(1, int(round(0.1 / scene.config.frame_dt)))]
@@ -105,21 +72,33 @@ def floating_draft(device: str, quick: bool, coupling: str, duration: float | No
             # the reported wrench (~/bodies/wrenches) at rest carries the weight; while falling in, it does not
             "wrench_weight_error": abs(float(np.mean(settled)) - 1.0),
             "wrench_weight_error_first_0_1_s": abs(float(np.mean(early)) - 1.0),
+            "draft_top_particle": draft_top, "draft_error_top_particle": abs(draft_top - target) / target,
             "draft_std": float(np.std(drafts)), "max_tilt_deg": float(max(tilts)), "spacing": spacing,
-            "surface_minus_top_layer": float(np.mean(tops)),
+            "surface_minus_top_layer": draft - draft_top, "coupling": coupling,
             "fluid_particles": world.model.fluid_count}
 
 
+FLOATING_SERIES = {True: (0.02,), False: (0.02, 0.01, 0.005)}  # quick (CPU) / default (GPU: 0.005 is 221k particles)
+
+
 def case_floating_box(device: str, quick: bool, overrides: dict | None = None) -> dict:
-    """Box W = 2H, s = 0.5: draft vs s*H with the boundary coupling (bound 5 %) and with 'dem'."""
-    b = floating_draft(device, quick, "boundary", overrides=overrides)
+    """Box W = 2H, s = 0.5: draft vs s*H with the boundary coupling (bound 3 % at every
+    resolution, both surface definitions reported) and with 'dem' (reported: it sinks)."""
+    series = []
+    for dx in FLOATING_SERIES[bool(quick)]:
+        series.append(floating_draft(device, quick, "boundary", overrides={**(overrides or {}), "spacing": dx}))
+    b = series[-1]
     d = floating_draft(device, quick, "dem", overrides=overrides)
-    return {"draft_error": b["draft_error"], "draft_error_dem": d["draft_error"], "draft": b["draft"],
+    worst = max(r["draft_error"] for r in series)
+    return {"draft_error": b["draft_error"], "draft_error_top_particle": b["draft_error_top_particle"],
+            "draft_error_max_over_series": worst, "draft_error_dem": d["draft_error"], "draft": b["draft"],
             "wrench_weight_error": b["wrench_weight_error"], "wrench_weight_error_dem": d["wrench_weight_error"],
             "bound_wrench_weight_error": 0.03,
             "draft_dem": d["draft"], "draft_target": b["draft_target"], "draft_std": b["draft_std"],
             "max_tilt_deg": b["max_tilt_deg"], "spacing": b["spacing"], "fluid_particles": b["fluid_particles"],
-            "bound_draft_error": 0.05, "passed": b["draft_error"] < 0.05 and b["wrench_weight_error"] < 0.03}
+            "series": [{k: r[k] for k in ("spacing", "fluid_particles", "draft", "draft_error", "draft_top_particle",
+                                          "draft_error_top_particle", "draft_std", "max_tilt_deg")} for r in series],
+            "bound_draft_error": 0.03, "passed": worst < 0.03 and b["wrench_weight_error"] < 0.03}
 
 
 # -- DEM restitution --------------------------------------------------------------------------------

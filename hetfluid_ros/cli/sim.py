@@ -156,6 +156,7 @@ def main(argv=None) -> int:
         "simulated_time": world.time, "wall_time": wall, "steps_per_second": world.substeps_total / wall,
         "particle_steps_per_second": world.substeps_total * model.fluid_count / wall,
         "bodies": len(world.body_names()),
+        "fluid_removed_outside_domain": world.fluid_removed,  # scene `domain`: particles that left it
         **body_load.summary(),
         "pressure_solver": model.config.pressure_solver,
         **_solver_summary(solver_load),

@@ -382,7 +382,8 @@ def sim_status(runner: SimRunner, rates: dict, level: str, message: str, extra: 
     values = {
         "frame": runner.frame_index, "sim_time_s": runner.sim_time, "world_time_s": w.time,
         **{k: v for k, v in rates.items()},
-        "fluid_particles": w.state.count, "bodies": runner.body_count(),
+        "fluid_particles": w.state.count, "fluid_removed_outside_domain": w.fluid_removed,
+        "bodies": runner.body_count(),
         "active_bodies": info.get("active_bodies", 0),
         "broad_phase_ms": float(info.get("broad_phase_ms", 0.0)),
         "dt_s": float(s.dt) if s else 0.0, "substeps_per_frame": s.substeps if s else 0,

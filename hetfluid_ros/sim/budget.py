@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .sampling import FIT_TOLERANCE
+
 MIB = 1 << 20
 
 # Host bytes per fluid particle while a box is added: float64 lattice and meshgrid temporaries,
@@ -116,16 +118,24 @@ class Budget:
 
 # -- lattice counts (mirror sampling.py's rules, without building anything) -------------------------
 def axis_count(lo: float, hi: float, spacing: float) -> int:
-    """Lattice points of ``sampling.fluid_box`` / ``_axis_fill`` along one axis: max(1, round(extent/dx))."""
+    """Lattice points of the wall samplers' ``_axis_fill`` along one axis: max(1, round(extent/dx))."""
     ratio = (float(hi) - float(lo)) / float(spacing)
     if not math.isfinite(ratio):  # extents near the float range: count as "more than anything"
         return 10**300
     return max(1, int(np.round(ratio)))
 
 
+def fluid_axis_count(lo: float, hi: float, spacing: float) -> int:
+    """Particles of ``sampling.fluid_box`` along one axis: floor(extent/dx) (half a spacing to each face)."""
+    ratio = (float(hi) - float(lo)) / float(spacing)
+    if not math.isfinite(ratio):  # extents near the float range: count as "more than anything"
+        return 10**300
+    return max(0, int(math.floor(ratio + FIT_TOLERANCE)))
+
+
 def fluid_box_count(lo, hi, spacing: float) -> int:
     """Particles ``sampling.fluid_box(lo, hi, spacing)`` would make (exact, Python int: no overflow)."""
-    return math.prod(axis_count(lo[k], hi[k], spacing) for k in range(3))
+    return math.prod(fluid_axis_count(lo[k], hi[k], spacing) for k in range(3))
 
 
 def layer_count(spacing: float, thickness: float) -> int:
@@ -145,7 +155,7 @@ def tank_counts(lo, hi, spacing: float, thickness: float, open_top: bool) -> tup
 
 def box_counts(lo, hi, spacing: float) -> tuple[int, int]:
     """(lattice points built, upper bound of samples kept) of ``sampling.solid_box_shell``."""
-    n = fluid_box_count(lo, hi, spacing)
+    n = math.prod(axis_count(lo[k], hi[k], spacing) for k in range(3))
     return n, n
 
 

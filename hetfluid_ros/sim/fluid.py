@@ -1,9 +1,12 @@
 """Weakly compressible SPH after Müller et al. 2003, with Akinci 2012 static boundaries.
 
-Stages per substep: hash the fluid, density + EOS, forces (pressure: the gradient of the same
-spiky kernel that gives the density, so the pressure force conserves energy; viscosity: kernel
-Laplacian, optional colour-field surface tension, gravity), integrate. All kernels gather
-over neighbours (no float atomics), so a run repeats bit-for-bit on one device.
+Stages per substep: hash the fluid, density + EOS, (optional) gradient correction, forces
+(pressure: the gradient of the same spiky kernel that gives the density, so with the lattice
+factor the pressure force conserves energy; ``gradient_correction: particle`` instead corrects
+it per particle, exact for any arrangement but no longer conservative, see
+:mod:`.gradient_correction`; viscosity: kernel Laplacian, optional colour-field surface
+tension, gravity), integrate. All kernels gather over neighbours (no float atomics), so a run
+repeats bit-for-bit on one device.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import numpy as np
 import warp as wp
 
 from .boundary import WALL_CONTACT_RANGE, WALL_MARGIN, BoundarySet, boundary_pair_force, enforce_walls, wall_contact_gains
+from .gradient_correction import gradient_corrections
 from .hashing import SpatialHash
 from .density_diffusion import (add_sample_density_rate, continuity_fields, continuity_rate, integrate_density,
                                 predict_velocity, start_density)
@@ -88,8 +92,8 @@ def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3),
 def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                    rho: wp.array(dtype=float), p: wp.array(dtype=float),
                    static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                   friction: wp.array(dtype=float), has_static: int,
-                   mass: float, h: float, grad_correction: float, mu: float, sigma: float,
+                   friction: wp.array(dtype=float), has_static: int, corr: wp.array(dtype=wp.mat33),
+                   mass: float, h: float, wall_correction: float, mu: float, sigma: float,
                    surface_threshold: float, contact_range: float, contact_k: float, contact_c: float,
                    gravity: wp.vec3, tensile_eps: float, inv_w_dx: float, a_out: wp.array(dtype=wp.vec3)):
     tid = wp.tid()
@@ -98,6 +102,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
     vi = v[i]
     rhoi = rho[i]
     p_i = p[i]
+    corr_i = corr[i]  # gradient correction (see gradient_correction.py)
     f_pressure = wp.vec3(0.0)
     f_visc = wp.vec3(0.0)
     f_wall = wp.vec3(0.0)  # force [N] from static boundary samples
@@ -119,7 +124,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
                     fw = spiky(r2, h) * inv_w_dx
                     fw = fw * fw
                     pair += tensile_eps * (tensile_term(p_i, rhoi) + tensile_term(p[j], rhoj)) * fw * fw
-                f_pressure -= (mass * rhoi * pair) * spiky_grad(r, dist, h)
+                f_pressure -= (0.5 * (corr_i + corr[j])) * ((mass * rhoi * pair) * spiky_grad(r, dist, h))
                 f_visc += (mass * viscosity_laplacian(dist, h) / rhoj) * (v[j] - vi)
                 if sigma > 0.0:
                     normal += (mass / rhoj) * poly6_grad(r, r2, h)
@@ -130,8 +135,8 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
         while wp.hash_grid_query_next(qb, b):
             r = xi - xb[b]
             f_wall += boundary_pair_force(r, wp.length(r), rhoi, p_i, vi, psi[b], friction[b], mass, mu, h,
-                                          grad_correction, contact_range, contact_k, contact_c)
-    f = grad_correction * f_pressure + mu * f_visc
+                                          wall_correction, contact_range, contact_k, contact_c)
+    f = f_pressure + mu * f_visc
     if sigma > 0.0:
         n_len = wp.length(normal)
         if n_len > surface_threshold:
@@ -145,7 +150,8 @@ def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), 
                         dt: float, integrator: int, speed_limit: float,
                         max_speed: wp.array(dtype=float),
                         max_accel: wp.array(dtype=float), bad_count: wp.array(dtype=int),
-                        runaway: wp.array(dtype=int)):
+                        runaway: wp.array(dtype=int), has_domain: int, domain_lo: wp.vec3, domain_hi: wp.vec3,
+                        outside: wp.array(dtype=int), outside_count: wp.array(dtype=int)):
     i = wp.tid()
     ai = a[i]
     v_old = v[i]
@@ -158,10 +164,17 @@ def integrate_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), 
     speed = wp.length(v_new)
     accel = wp.length(ai)
     finite = wp.isfinite(speed) and wp.isfinite(x[i][0] + x[i][1] + x[i][2])
+    if has_domain != 0 and finite and outside[i] == 0:
+        xi = x[i]
+        if (xi[0] < domain_lo[0] or xi[1] < domain_lo[1] or xi[2] < domain_lo[2] or xi[0] > domain_hi[0]
+                or xi[1] > domain_hi[1] or xi[2] > domain_hi[2]):
+            outside[i] = 1
+            wp.atomic_add(outside_count, 0, 1)
     # a particle with nothing in its kernel, fluid or wall (a splash drop in free fall), feels
     # gravity alone and moves exactly: it can neither limit dt nor diverge, however long it falls;
+    # one that left the scene's domain is removed at the end of the frame and never sets dt either;
     # non-finite values always count
-    if rho[i] > isolated_density or not finite:
+    if outside[i] == 0 and (rho[i] > isolated_density or not finite):
         # max is order-independent, so these atomics keep runs reproducible
         wp.atomic_max(max_speed, 0, speed)
         wp.atomic_max(max_accel, 0, accel)
@@ -184,8 +197,9 @@ class FluidSolver:
 
     Monitors, per frame (:meth:`reset_monitors`): ``max_speed`` and ``max_accel`` over particles
     with neighbours (the CFL limits), ``bad_count``
-    (particle-substeps non-finite or above the speed limit) and ``runaway`` (per particle: 1 if it
-    ever was, so a failure can name the particles and where they are).
+    (particle-substeps non-finite or above the speed limit), ``runaway`` (per particle: 1 if it
+    ever was, so a failure can name the particles and where they are) and ``outside`` (per
+    particle: 1 once it left the model's domain; it counts in no monitor, and the World removes it).
     """
 
     def __init__(self, model: Model):
@@ -215,12 +229,16 @@ class FluidSolver:
             self.max_accel = wp.zeros(1, dtype=float)
             self.bad_count = wp.zeros(1, dtype=int)
             self.runaway = wp.zeros(0, dtype=int)
+            self.outside = wp.zeros(0, dtype=int)  # per particle: 1 once it left the domain (this frame)
+            self.outside_count = wp.zeros(1, dtype=int)
             self._energy = wp.zeros(0, dtype=float)
             self.kernel_rho = wp.zeros(0, dtype=float)  # continuity: the kernel-sum density [kg/m^3]
             self.grad_rho = wp.zeros(0, dtype=wp.vec3)
             self.drho = wp.zeros(0, dtype=float)
             self.v_next = wp.zeros(0, dtype=wp.vec3)
             self.near_wall = wp.zeros(0, dtype=int)  # continuity: 1 where a wall sample is within h
+            self._corr = wp.zeros(0, dtype=wp.mat33)
+            self._corr_mode = ""
 
     def set_sound_speed(self, sound_speed: float) -> None:
         """Use sound speed c [m/s]: the Tait stiffness and the wall contact gains follow it (the
@@ -235,6 +253,8 @@ class FluidSolver:
         self.max_accel.zero_()
         self.bad_count.zero_()
         self.runaway.zero_()
+        self.outside.zero_()
+        self.outside_count.zero_()
 
     def mechanical_energy(self, state: State) -> float:
         """Kinetic plus potential energy [J] of the fluid, potential from the scene's lowest point."""
@@ -251,6 +271,24 @@ class FluidSolver:
     def frame_info(self) -> dict:
         """Solver figures for the World's frame info (WCSPH has none; DFSPH reports its iterations)."""
         return {}
+
+    def outside_particles(self) -> np.ndarray:
+        """(n,) bool: the particles that left the model's domain since :meth:`reset_monitors`
+        (none without a domain; one int read when none did)."""
+        n = self.outside.shape[0]
+        if n == 0 or int(self.outside_count.numpy()[0]) == 0:
+            return np.zeros(n, bool)
+        return self.outside.numpy() != 0
+
+    def gradient_corrections(self, n: int) -> wp.array:
+        """The (n,) mat33 pressure-gradient corrections of the last :meth:`evaluate` (the lattice
+        factor times the identity until one ran, and for solvers that keep it constant)."""
+        mode = self.model.config.gradient_correction
+        if self._corr.shape[0] != n or self._corr_mode != mode:
+            self._corr_mode = mode
+            eye = np.eye(3, dtype=np.float32) * np.float32(self.model.gradient_correction)
+            self._corr = wp.array(np.broadcast_to(eye, (n, 3, 3)).copy(), dtype=wp.mat33, device=self.model.device)
+        return self._corr
 
     def runaway_particles(self) -> np.ndarray:
         """Indices of the particles flagged non-finite or too fast since :meth:`reset_monitors`."""
@@ -279,8 +317,11 @@ class FluidSolver:
                                  m.rest_density, m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p])
         if hooks is not None:
             hooks.fluid_density(self, state)
+        corr = self.gradient_corrections(n)
+        if cfg.gradient_correction == "particle":
+            gradient_corrections(self, state, corr)  # reads every density, body contributions included
         self.launches.launch("compute_forces", compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho,
-                             state.p, static_id, bnd.positions, bnd.psi, bnd.friction, has_static, m.particle_mass,
+                             state.p, static_id, bnd.positions, bnd.psi, bnd.friction, has_static, corr, m.particle_mass,
                              m.h, m.gradient_correction, cfg.viscosity, cfg.surface_tension, cfg.surface_threshold,
                              self.contact_range, self.contact_k, self.contact_c, m.gravity, self.tensile_eps,
                              self.inv_w_dx, state.a])
@@ -339,20 +380,23 @@ class FluidSolver:
         n = state.count
         if n == 0:
             return
+        bnd, m = self.boundary, self.model
         if self.runaway.shape[0] != n:
-            self.runaway = wp.zeros(n, dtype=int, device=self.model.device)
+            self.runaway = wp.zeros(n, dtype=int, device=m.device)
+            self.outside = wp.zeros(n, dtype=int, device=m.device)
         if self.continuity:
             self._density_rate(state, dt)
         neighbours = self.kernel_rho if self.continuity else state.rho  # who has neighbours: the kernel sum
+        domain = m.domain or (np.zeros(3), np.zeros(3))
         self.launches.launch("integrate_particles", integrate_particles, n, [state.x, state.v, state.a, neighbours,
                              self.isolated_density, dt, self.integrator, self.speed_limit, self.max_speed,
-                             self.max_accel, self.bad_count, self.runaway])
+                             self.max_accel, self.bad_count, self.runaway, int(m.domain is not None),
+                             wp.vec3(*domain[0]), wp.vec3(*domain[1]), self.outside, self.outside_count])
         if self.continuity:
             # clamped: no density below rho0 (density_diffusion.integrate_density); negative pressure
             # allowed: none below half of it, where p/rho^2 would grow without bound
             floor = self.model.rest_density * (1.0 if self.clamp_pressure else 0.5)
             self.launches.launch("integrate_density", integrate_density, n, [state.rho, self.drho, dt, floor])
-        bnd, m = self.boundary, self.model
         if bnd.count:
             self.launches.launch("enforce_walls", enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid,
                                  bnd.solid_center, bnd.solid_axes, bnd.solid_half, WALL_MARGIN * m.config.spacing,

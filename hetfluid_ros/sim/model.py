@@ -27,6 +27,7 @@ STANDARD_GRAVITY = 9.81  # [m/s^2]
 # a scene whose centre is farther than this from the world origin is simulated in a local frame
 # centred on it: float32 spacing at 1e5 m is 8 mm, so far scenes would lose their lattice
 FAR_FROM_ORIGIN = 1000.0  # [m]
+TANK_FACES = ("floor", "lid", "walls_x", "walls_y")  # faces a tank's friction may name
 
 
 @dataclass
@@ -56,6 +57,15 @@ class ModelBuilder:
     bodies: list = field(default_factory=list)  # rigid.BodySpec, added to the World at start
     probes: list = field(default_factory=list)  # probes.PressureProbe
     gauges: list = field(default_factory=list)  # probes.HeightGauge
+    domain: tuple | None = None  # (lo, hi) [m]: fluid leaving this box is removed (see set_domain)
+
+    def set_domain(self, lo, hi) -> None:
+        """Fluid particles that leave the box [lo, hi] (world frame [m]) are removed at the end of
+        the frame they leave it in, and set no time step limit meanwhile (World.fluid_removed counts them)."""
+        lo, hi = _vec3(lo, "domain lo"), _vec3(hi, "domain hi")
+        if np.any(hi <= lo):
+            raise ValueError(f"domain: hi {hi.tolist()} must exceed lo {lo.tolist()} on every axis")
+        self.domain = (lo, hi)
 
     # -- fluid --------------------------------------------------------------------------------
     def add_fluid_box(self, lo, hi, velocity=(0.0, 0.0, 0.0)) -> int:
@@ -79,19 +89,34 @@ class ModelBuilder:
         self._static_solid_of.append(np.where(index >= 0, index + len(self._static_solids), -1))
         self._static_solids.extend(solids)
         self._static_points.append(points)
-        self._static_friction.append(np.full(len(points), float(friction)))
+        self._static_friction.append(np.broadcast_to(np.asarray(friction, float), (len(points),)).copy())
         self._static_lattice.append(np.full(len(points), lattice))
         self.statics.append(StaticObject(name, kind, params, first, len(points)))
 
     def add_tank(self, lo, hi, name="tank", open_top=True, thickness=None, friction=1.0):
-        """A container whose inner (fluid) volume is [lo, hi]; walls ``thickness`` (default h) thick."""
+        """A container whose inner (fluid) volume is [lo, hi]; walls ``thickness`` (default h) thick.
+
+        ``friction``: one number for every wall, or a mapping with any of ``floor``, ``lid``,
+        ``walls_x`` (the two walls facing +-x) and ``walls_y`` (missing ones: 1.0), e.g. a slab
+        between free-slip side walls for a 2D comparison. Edge and corner samples belong to
+        the floor, then the lid, then the x walls.
+        """
         lo, hi = _vec3(lo, "lo"), _vec3(hi, "hi")
         if np.any(hi <= lo):
             raise ValueError(f"tank '{name}': hi must exceed lo on every axis")
         t = self._thickness(thickness)
         pts = sampling.tank_walls(lo, hi, self.config.spacing, t, open_top)
+        solids = sampling.tank_solids(lo, hi, t, open_top)
+        if isinstance(friction, dict):
+            unknown = set(friction) - set(TANK_FACES)
+            if unknown:
+                raise ValueError(f"tank '{name}': friction: unknown face {sorted(unknown)[0]!r} "
+                                 f"(faces: {', '.join(TANK_FACES)})")
+            faces = ["floor"] + ([] if open_top else ["lid"]) + ["walls_x"] * 2 + ["walls_y"] * 2
+            per_solid = np.array([float(friction.get(f, 1.0)) for f in faces])
+            friction = per_solid[sampling.solid_of_samples(pts, solids)]
         self._add_static(name, "tank", {"lo": lo, "hi": hi, "open_top": open_top, "thickness": t},
-                         pts, friction, True, sampling.tank_solids(lo, hi, t, open_top))
+                         pts, friction, True, solids)
 
     def add_box(self, lo, hi, name="box", friction=1.0):
         """A solid box obstacle occupying [lo, hi]."""
@@ -184,6 +209,8 @@ class Model:
         self.origin = scene_origin([fluid, pts, np.array([b.position for b in builder.bodies]).reshape(-1, 3)],
                                    cfg.spacing)
         fluid, pts = fluid - self.origin, pts - self.origin
+        # local frame, float32 as the device positions are compared against it
+        self.domain = None if builder.domain is None else tuple(np.float32(v - self.origin) for v in builder.domain)
         self.initial_fluid_positions = fluid  # local frame
         self.initial_fluid_velocities = vel
         self.fluid_height = float(fluid[:, 2].max() - fluid[:, 2].min() + cfg.spacing) if len(fluid) else 0.0

@@ -29,11 +29,29 @@ def layer_count(spacing: float, thickness: float) -> int:
     return max(1, int(math.ceil(thickness / spacing - 1e-9)))
 
 
+FIT_TOLERANCE = 1e-6
+"""[spacings] a fluid extent this close below a whole number of spacings still holds that many
+(0.1 / (0.1 / 15) is 14.999999999999998 in floating point)."""
+
+
+def fluid_axis_count(lo: float, hi: float, spacing: float) -> int:
+    """Fluid particles along one axis of [lo, hi]: as many as fit with half a spacing to each face."""
+    return int(math.floor((hi - lo) / spacing + FIT_TOLERANCE))
+
+
 def fluid_box(lo, hi, spacing: float) -> np.ndarray:
-    """Fluid particles on a cubic lattice of exactly ``spacing`` inside [lo, hi]; shape (n,3) [m]."""
+    """Fluid particles on a cubic lattice of exactly ``spacing`` inside [lo, hi]; shape (n,3) [m].
+
+    Every particle's cell (the cube of side ``spacing`` around it) lies inside the box: each axis
+    holds floor(extent / spacing) particles, centred, so no particle is closer than half a
+    spacing to a face (an extent that is a whole number of spacings is filled exactly; one
+    thinner than a spacing holds none).
+    """
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    counts = np.maximum(1, np.round((hi - lo) / spacing).astype(int))
-    axes = [lo[k] + (np.arange(counts[k]) + 0.5) * spacing for k in range(3)]
+    axes = []
+    for k in range(3):
+        n = fluid_axis_count(lo[k], hi[k], spacing)
+        axes.append(0.5 * (lo[k] + hi[k]) + (np.arange(n) - 0.5 * (n - 1)) * spacing)
     return _grid(*axes)
 
 

@@ -86,6 +86,7 @@ class World:
         self.time = 0.0
         self.frame = 0
         self.substeps_total = 0
+        self.fluid_removed = 0  # fluid particles removed for leaving the model's domain, since the start
         self.dt_scale = 1.0
         self.sound_speed = model.sound_speed  # [m/s] current; a fast Tait flow raises it
         self.expected_speed = model.expected_speed  # [m/s] undriven speed scale; edits raise it
@@ -160,6 +161,7 @@ class World:
         if self.state.count:
             self._last_speed = float(self.solver.max_speed.numpy()[0])
             self._last_accel = float(self.solver.max_accel.numpy()[0])
+        removed = self._remove_outside_domain()
         if retries == 0:
             self.dt_scale = min(1.0, self.dt_scale * 2.0)  # undo one cut per good frame
         self._hydro = dict(zip(rigid.arrays.names, rigid.hydro.mean()))
@@ -170,8 +172,26 @@ class World:
         self._frame_info = dict(info, dt=dt, substeps=substeps, retries=retries, wall_ms=1e3 * wall,
                                 broad_phase=self.model.config.broad_phase, bodies=len(rigid.records),
                                 sound_speed=self.sound_speed, runaway_speed=self.solver.speed_limit,
+                                fluid_removed=self.fluid_removed, fluid_removed_frame=removed,
                                 **self.solver.frame_info())
         return FrameStats(self.frame, self.time, substeps, dt, retries, self._last_speed, wall)
+
+    def _remove_outside_domain(self) -> int:
+        """Remove the fluid particles that left the model's domain this frame; returns how many."""
+        if self.model.domain is None or not self.state.count:
+            return 0
+        outside = self.solver.outside_particles()
+        if not outside.any():
+            return 0
+        keep = ~outside
+        # the next dt follows the particles left (this frame's maxima saw the leavers while inside)
+        v, a = self.velocities()[keep], self.state.a.numpy()[keep]
+        counted = self.densities()[keep] > self.solver.isolated_density
+        self._last_speed = float(np.linalg.norm(v[counted], axis=1).max(initial=0.0))
+        self._last_accel = float(np.linalg.norm(a[counted], axis=1).max(initial=0.0))
+        self._replace_state(self._local_positions()[keep], v, refresh=False)
+        self.fluid_removed += int(outside.sum())
+        return int(outside.sum())
 
     def plausible_speed(self) -> float:
         """Fastest speed [m/s] a physical flow reaches now: twice (splash jets) the larger of the
@@ -452,7 +472,8 @@ class World:
         frame, so every substep of a frame has the same count), cpu_bodies, sleeping_bodies,
         flagged_bodies (touching the fluid, a body or static geometry in the last window, in
         either broad-phase mode), broad_phase_ms, active_spheres, active_samples, contact_dt [s], dt [s], substeps,
-        retries, wall_ms, broad_phase (mode), bodies."""
+        retries, wall_ms, broad_phase (mode), bodies, fluid_removed (fluid particles removed for
+        leaving the scene's domain since the start or the last reset), fluid_removed_frame (in this frame)."""
         return dict(self._frame_info)
 
     # -- scene edits (applied between frames) ---------------------------------------------------
@@ -487,6 +508,7 @@ class World:
         self._replace_state(self.model.initial_fluid_positions, self.model.initial_fluid_velocities)
         self.time, self.frame, self.substeps_total, self.dt_scale = 0.0, 0, 0, 1.0
         self._hydro = {}
+        self.fluid_removed = 0
 
     def _replace_state(self, positions, velocities, refresh: bool = True) -> None:
         self._energy_ref = None

@@ -4,7 +4,8 @@ A scene names fluid blocks, static geometry and solver parameters. Every error n
 field by its path (``static[1].tank.lo``), and unknown keys are errors, not silent fallbacks.
 A scene is counted against a :class:`~hetfluid_ros.sim.budget.Budget` while it is parsed (particles
 and bodies) and when it is finalized (memory), before any lattice is sampled; fluid that no
-container holds is reported in :attr:`Scene.warnings` (see :mod:`.containment`).
+container holds, and dynamic bodies in fluid under 'dem' coupling (no buoyancy), are reported in
+:attr:`Scene.warnings` (see :mod:`.containment`).
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ import numpy as np
 import yaml
 
 from ..budget import (FLUID_DEVICE_BYTES, FLUID_HOST_BYTES, STATIC_DEVICE_BYTES, STATIC_HOST_BYTES_PER_POINT, Budget,
-                      BudgetError, box_counts, fluid_box_count, mesh_counts, plane_counts, tank_counts)
+                      BudgetError, box_counts, fluid_axis_count, fluid_box_count, mesh_counts, plane_counts,
+                      tank_counts)
 from ..config import ConfigError, SolverConfig
-from ..model import ModelBuilder
+from ..model import TANK_FACES, ModelBuilder
 from . import containment
 
 MAX_COORDINATE = 1e6
@@ -50,7 +52,8 @@ class Scene:
     source: str = ""
     raw: dict = field(default_factory=dict)
     budget: Budget = field(default_factory=Budget)
-    warnings: list = field(default_factory=list)  # str: fluid that no container holds
+    warnings: list = field(default_factory=list)  # str: fluid that no container holds, dem bodies in fluid
+    domain: tuple | None = None  # (lo, hi) [m]: fluid leaving it is removed
     estimate_bytes: tuple = (0, 0)  # (host, device) bytes the model will need, from the lattice counts
 
     def builder(self) -> ModelBuilder:
@@ -76,6 +79,8 @@ class Scene:
                 b.add_pressure_probe(item["name"], item["position"], item["radius"])
             else:
                 b.add_height_gauge(item["name"], item["x"], item["y"])
+        if self.domain is not None:
+            b.set_domain(*self.domain)
         return b
 
     def finalize(self, device="cpu"):
@@ -120,7 +125,8 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
     budget = budget or Budget()
     if not isinstance(data, dict):
         raise SceneError(f"{source}: the top level must be a mapping")
-    _only(data, {"name", "description", "duration", "parameters", "fluid", "static", "bodies", "probes"}, "", source)
+    _only(data, {"name", "description", "duration", "parameters", "fluid", "static", "bodies", "probes", "domain"},
+          "", source)
     params = dict(_mapping(data.get("parameters", {}), "parameters", source))
     params.update(overrides or {})
     try:
@@ -134,7 +140,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
         config=config, source=source, raw=data, budget=budget,
     )
     for k, item in enumerate(_sequence(data.get("fluid", []), "fluid", source)):
-        scene.fluid.append(_fluid_item(item, f"fluid[{k}]", source))
+        scene.fluid.append(_fluid_item(item, f"fluid[{k}]", source, config.spacing))
     for k, item in enumerate(_sequence(data.get("static", []), "static", source)):
         scene.static.append(_static_item(item, f"static[{k}]", source, base))
     names = set()
@@ -149,9 +155,21 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None,
         if probe["name"] in [p["name"] for p in scene.probes]:
             raise SceneError(f"{source}: probes[{k}].{probe['kind']}.name: duplicate probe name {probe['name']!r}")
         scene.probes.append(probe)
+    if "domain" in data:
+        scene.domain = _domain(data["domain"], scene.fluid, source)
     scene.estimate_bytes = _check_particle_budget(scene)
-    scene.warnings = _unheld_fluid(scene)
+    scene.warnings = _unheld_fluid(scene) + _dem_buoyancy(scene)
     return scene
+
+
+def _dem_buoyancy(scene: Scene) -> list[str]:
+    """A warning where 'dem' coupling meets fluid and dynamic bodies: its bodies take no part in
+    the fluid's density, so nothing builds the pressure that floats them."""
+    if scene.config.coupling != "dem" or not scene.fluid or not any(not b.static for b in scene.bodies):
+        return []
+    return [f"{scene.source}: parameters.coupling: 'dem' bodies take no part in the fluid's density, so they get "
+            "no buoyancy from its pressure: a floating box sinks 22-48% too deep (measured, docs/rigid_bodies.md); "
+            "use coupling 'boundary' for floating or submerged bodies"]
 
 
 def _check_particle_budget(scene: Scene) -> tuple[int, int]:
@@ -203,7 +221,19 @@ def _unheld_fluid(scene: Scene) -> list[str]:
 
 
 # -- field parsers ------------------------------------------------------------------------------
-def _fluid_item(item, where, source):
+def _domain(item, fluid: list, source) -> tuple:
+    """The optional ``domain`` box; every fluid block must start inside it."""
+    box = _mapping(item, "domain", source)
+    _only(box, {"lo", "hi"}, "domain", source)
+    lo, hi = _box(box, "domain", source)
+    for k, block in enumerate(fluid):
+        if np.any(block["lo"] < lo) or np.any(block["hi"] > hi):
+            raise SceneError(f"{source}: fluid[{k}].box: reaches outside the domain {lo.tolist()}..{hi.tolist()} "
+                             "(fluid outside it would be removed at the first frame)")
+    return lo, hi
+
+
+def _fluid_item(item, where, source, spacing: float):
     item = _mapping(item, where, source)
     _only(item, {"box", "velocity"}, where, source)
     if "box" not in item:
@@ -211,6 +241,10 @@ def _fluid_item(item, where, source):
     box = _mapping(item["box"], f"{where}.box", source)
     _only(box, {"lo", "hi"}, f"{where}.box", source)
     lo, hi = _box(box, f"{where}.box", source)
+    for axis in range(3):  # the lattice fits inside the box, half a spacing from each face
+        if fluid_axis_count(lo[axis], hi[axis], spacing) == 0:
+            raise SceneError(f"{source}: {where}.box: {hi[axis] - lo[axis]:g} m along {'xyz'[axis]} is thinner "
+                             f"than one particle spacing ({spacing:g} m), so it holds no fluid")
     return {"lo": lo, "hi": hi, "velocity": _vec(item.get("velocity", [0, 0, 0]), f"{where}.velocity", source)}
 
 
@@ -230,8 +264,14 @@ def _static_item(item, where, source, base):
     where = f"{where}.{kind}"
     spec = _mapping(spec, where, source)
     _only(spec, STATIC_KEYS[kind], where, source)
+    friction = spec.get("friction", 1.0)
+    if kind == "tank" and isinstance(friction, dict):  # per face
+        _only(friction, TANK_FACES, f"{where}.friction", source)
+        friction = {face: _nonneg(v, f"{where}.friction.{face}", source) for face, v in friction.items()}
+    else:
+        friction = _nonneg(friction, f"{where}.friction", source)
     out = {"kind": kind, "name": str(spec.get("name", f"{kind}{where.split('[')[1].split(']')[0]}")),
-           "friction": _nonneg(spec.get("friction", 1.0), f"{where}.friction", source)}
+           "friction": friction}
     if kind in ("tank", "box"):
         out["lo"], out["hi"] = _box(spec, where, source)
         if kind == "tank":

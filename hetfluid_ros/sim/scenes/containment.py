@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from ..budget import axis_count
+from ..budget import fluid_axis_count
 
 Region = tuple  # (lo (3,), hi (3,)): inclusive bounds [m], entries may be +-inf
 MAX_CELLS = 1_000_000  # beyond this many cells of runs the count is skipped (None)
@@ -103,8 +103,12 @@ def unheld_count(lo, hi, spacing: float, regions: list[Region]) -> int | None:
 
     None when the regions cut the box into more than :data:`MAX_CELLS` cells (not counted).
     """
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    counts = [axis_count(lo[k], hi[k], spacing) for k in range(3)]
+    box_lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    counts = [fluid_axis_count(box_lo[k], hi[k], spacing) for k in range(3)]
+    if 0 in counts:
+        return 0
+    # the lattice is centred in the box: point i sits at lo + (i + 0.5) * dx from this lo
+    lo = box_lo + 0.5 * (hi - box_lo - np.array(counts) * spacing)
     box_hi = lo + np.array(counts) * spacing
     near = [r for r in regions if np.all(r[0] <= box_hi) and np.all(r[1] >= lo)]
     if not near:
