@@ -260,7 +260,7 @@ def test_random_scenes_parse_or_name_the_problem(data):
             assert str(exc)
         else:
             # floor(extent / dx) per axis: the lattice fits inside each block (docs/scene_format.md)
-            assert model.fluid_count == sum(np.prod(np.floor((f["hi"] - f["lo"]) / scene.config.spacing + 1e-6))
+            assert model.fluid_count == sum(np.prod(np.floor((f["hi"] - f["lo"]) / scene.config.spacing + 1e-3))
                                             for f in scene.fluid)
 
 

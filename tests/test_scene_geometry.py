@@ -15,14 +15,15 @@ from hetfluid_ros.sim.world import World
     ((0.0, 0.0, 0.0), (0.25, 0.3, 0.4), 0.02),       # 12.5 spacings along x: 12 particles, centred
     ((-0.1, 0.2, 0.0), (0.0, 0.2487, 0.0999), 0.0081),
     ((0.0, 0.0, 0.0), (0.1, 0.1, 0.2), 0.1 / 15),    # whole spacings despite float rounding
+    ((0.0, 0.0, 0.0), (0.146, 0.0487, 0.292), 0.0121667),  # a/12 written to 7 digits: still 12 x 4 x 24
 ])
 def test_fluid_lattice_fits_inside_its_box_with_half_a_spacing_to_each_face(lo, hi, dx):
     lo, hi = np.array(lo), np.array(hi)
     x = sampling.fluid_box(lo, hi, dx)
-    counts = np.floor((hi - lo) / dx + 1e-6).astype(int)
+    counts = np.floor((hi - lo) / dx + 1e-3).astype(int)
     assert len(x) == np.prod(counts) == budget.fluid_box_count(lo, hi, dx)
     gap_lo, gap_hi = x.min(axis=0) - lo, hi - x.max(axis=0)
-    assert np.all(gap_lo >= 0.5 * dx * (1 - 1e-6)) and np.all(gap_hi >= 0.5 * dx * (1 - 1e-6))
+    assert np.all(gap_lo >= 0.4995 * dx) and np.all(gap_hi >= 0.4995 * dx)
     assert np.allclose(gap_lo, gap_hi)  # centred
     assert np.allclose(np.diff(np.unique(np.round(x[:, 0], 9))), dx)  # the spacing itself, never stretched
 

@@ -29,9 +29,10 @@ def layer_count(spacing: float, thickness: float) -> int:
     return max(1, int(math.ceil(thickness / spacing - 1e-9)))
 
 
-FIT_TOLERANCE = 1e-6
-"""[spacings] a fluid extent this close below a whole number of spacings still holds that many
-(0.1 / (0.1 / 15) is 14.999999999999998 in floating point)."""
+FIT_TOLERANCE = 1e-3
+"""[spacings] a fluid extent this close below a whole number of spacings still holds that many:
+0.1 / (0.1 / 15) is 14.999999999999998 in floating point, and a spacing written to 7 digits
+(0.146 / 12 as 0.0121667) leaves 11.99997 (the last cell then overhangs by at most 0.05% of a spacing)."""
 
 
 def fluid_axis_count(lo: float, hi: float, spacing: float) -> int:
