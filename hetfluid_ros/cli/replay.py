@@ -168,8 +168,8 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
                progress: bool = False) -> dict:
     """Re-run the recording's simulation with its requests at their recorded frames; see the module doc."""
     from ..io import convert
-    from ..ros.recording import OUTPUT_TOPICS, RESET, REQUEST_TOPICS, SessionRecorder
-    from ..ros.runner import OutputSettings, SimRunner, build_outputs, build_world, due_outputs
+    from ..ros.recording import OUTPUT_TOPICS, RESET, REQUEST_TOPICS, SessionRecorder, topic_name
+    from ..ros.runner import BODY_KEYS, OutputSettings, SimRunner, build_outputs, build_world, due_outputs
     from ..sim.device import resolve_device
     from ..sim.world import SimulationDiverged
 
@@ -181,7 +181,11 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
         scene = _scene_for(meta, setup["overrides"], tmp)
     dev = resolve_device(device or meta["device"])
     world = build_world(scene, dev, params.get("max_spheres_per_body"))
-    runner = SimRunner(world, meta.get("frame_id", "world"))
+    runner = SimRunner(world, meta.get("frame_id", "world"), meta.get("body_frame_prefix", ""))
+    # a recording made before the body frames existed gains them: the node's names for its namespace
+    node = meta.get("node", "")
+    topics = {**{k: topic_name(OUTPUT_TOPICS[k][0], node if node.startswith("/") else "/hetfluid")
+                 for k in ("tf", "odometry", "wrenches")}, **topics}
     if "frame_dt_ns" in meta and int(meta["frame_dt_ns"]) != runner.frame_dt_ns:
         raise ValueError(f"frame_dt_ns {runner.frame_dt_ns} differs from the recording's {meta['frame_dt_ns']}")
     kind_of = {topics[k]: k for k in REQUEST_TOPICS if k in topics}
@@ -216,7 +220,7 @@ def resimulate(in_path, out_path, device: str | None = None, frames: int | None 
             for key, msg in build_outputs(runner, keys, settings).items():
                 recorder.output(key, msg, runner.stamp_ns)
 
-        record(["poses", "markers", "cloud"] + (["clock"] if settings.publish_clock else []))
+        record([*BODY_KEYS, "cloud"] + (["clock"] if settings.publish_clock else []))  # as the node at start
         queue = sorted(enumerate(requests), key=lambda e: (e[1][0], e[0]))
         q = 0
         while True:
