@@ -18,7 +18,6 @@ def test_restitution_and_contact_time():
     # bodies of 125 and 368 spheres, flat, edge, corner, teapot: the body's e, not the sphere pair's
     assert set(r["body_restitution"]) == {f"{n}_{v:g}" for n, v in vr.QUICK_LANDINGS}
     assert r["body_restitution_max_error"] < 0.05
-    assert r["body_spin_after"] < 0.1  # straight-down hits: no spin, so e is the COM's
 
 
 def test_body_restitution_follows_the_requested_e():
@@ -38,7 +37,23 @@ def test_stack_stays_upright():
     r = vr.case_stack("cpu", quick=True, duration=1.0)
     assert r["max_tilt_deg"] < 2.0
     assert r["max_lateral_drift"] < 0.005
-    assert r["top_height"] > 0.41  # nothing sank or collapsed
+    assert r["top_height"] > 0.42  # nothing sank or collapsed
+
+
+def test_incline_sticks_below_the_friction_angle_and_slides_at_the_coulomb_rate_above():
+    stick = vr.slide_on_incline("cpu", 20.0, 0.5, 0.2)  # tan 20 deg = 0.36 < 0.5
+    assert abs(stick["creep"]) < vr.STICK_BOUND and abs(stick["displacement"]) < 2e-4
+    slide = vr.slide_on_incline("cpu", 30.0, 0.3, 0.2)  # a = g (sin - mu cos) = 2.36 m/s^2
+    assert slide["acceleration_error"] < vr.SLIDE_BOUND
+    assert slide["displacement"] > 0.03  # and it did slide (not stuck in a lattice hollow)
+
+
+def test_aligned_stack_is_held_by_friction_and_slides_without():
+    # two boxes sphere on sphere, the top one 2 mm off: friction 0.5 holds it, friction 0 lets it slide
+    held = vr.aligned_stack("cpu", 0.5, 0.3, boxes=2, offset=0.002)
+    free = vr.aligned_stack("cpu", 0.0, 0.3, boxes=2, offset=0.002)
+    assert held["max_tilt_deg"] < 2.0 and held["max_lateral_drift"] < 2e-4
+    assert free["max_lateral_drift"] > vr.ALIGNED_SLIDE  # the negative control slides
 
 
 def test_floating_box_draft_coarse():

@@ -79,9 +79,11 @@ def test_body_spawned_deep_inside_a_solid_is_rejected_with_the_reason():
 
 
 def test_overlapping_spawns_separate_no_faster_than_the_cap_and_gain_no_energy():
-    r = cases.case_overlapping_spawn("cpu", count=10, spread=0.015, size=0.04, duration=0.4)
+    # the stress case's 10 boxes of 0.1 m within 5 cm: all apart within 0.1 s (before, two boxes
+    # whose lattices interlocked at an edge stayed 0.53 r deep for good)
+    r = cases.case_overlapping_spawn("cpu", count=10, spread=0.05, size=0.1, duration=0.15)
     assert r["outcome"] == "stable" and r["flagged"] == 10
-    assert r["max_speed"] <= r["cap"] * 1.01
+    assert r["max_speed"] <= r["cap"]
     assert r["energy_drift"] <= 1.0  # peak kinetic energy within sum(M cap^2 / 2)
     assert r["escaped"] == 0  # all apart by the end
 
@@ -101,9 +103,9 @@ def test_impact_rebound_is_not_capped():
 
 
 def test_pile_falls_asleep_and_stays_still():
-    r = cases.case_pile("cpu", side=2, box=0.04, duration=1.4)  # asleep at 0.93 s on the CPU device
+    r = cases.case_pile("cpu", side=2, box=0.04, duration=1.5)  # asleep at 1.22 s on the CPU device (flat floor)
     assert r["outcome"] == "stable" and r["escaped"] == 0
-    assert r["asleep_at"] is not None and r["asleep_at"] < 1.2
+    assert r["asleep_at"] is not None and r["asleep_at"] < 1.4
     assert r["sleeping"] == r["bodies"] == 8
     assert r["creep_after_sleep"] == 0.0
 

@@ -49,11 +49,11 @@ class PenetrationProbe:
         original = rigid.post_fluid
 
         def probed(fluid, state, dt):
-            if rigid.sphere_total and rigid.static_x.shape[0]:
+            if rigid.sphere_total:
                 out = wp.zeros(rigid.sphere_total, dtype=float, device=rigid.device)
                 wp.launch(static_overlap_depth, rigid.sphere_total,
-                          [rigid.static_hash.id, rigid.static_x, rigid.static_r, rigid.static_reach, rigid.sx,
-                           float(rigid.arrays.radius.max()), out], device=rigid.device)
+                          [rigid.static_hash.id, rigid.static_x, rigid.static_r, rigid.static_reach, *rigid.solids,
+                           rigid.sx, float(rigid.arrays.radius.max()), out], device=rigid.device)
                 self.max_depth = max(self.max_depth, float(out.numpy().max()))
             original(fluid, state, dt)
 

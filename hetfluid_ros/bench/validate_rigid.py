@@ -167,10 +167,10 @@ def _landing_spec(landing: str, v0: float, e: float, position=(0.0, 0.0, 0.0)):
 
 
 def body_bounce(device: str, landing: str, v0: float, e: float = 0.5) -> dict:
-    """A body of many spheres (``landing`` in BODY_LANDINGS) hits the floor (plane lattice, r = dx/2)
-    at v0 [m/s], no gravity, no friction; the body's e = v_n after / v_n before of its contact
-    point, taken when the last sphere leaves the floor. Every landing has its contact straight under
-    the COM (no spin from the hit), so e is also v_com after / v0 and the kinetic energy falls by e^2."""
+    """A body of many spheres (``landing`` in BODY_LANDINGS) hits a floor plane at v0 [m/s], no gravity, no friction; the body's e = v_n after / v_n before of its contact
+    point (the centroid of the spheres that touched), taken when the last sphere leaves the floor.
+    The boxes land with their face, edge or corner straight under the COM (no spin: e is also
+    v_com after / v0); the teapot's COM is off its base's centre (spout, handle), so it spins off."""
     from ..sim.config import SolverConfig
     from ..sim.contact import static_overlap_depth
     from ..sim.model import ModelBuilder
@@ -188,23 +188,26 @@ def body_bounce(device: str, landing: str, v0: float, e: float = 0.5) -> dict:
     rigid = world.rigid
     depth = wp.zeros(int(rigid.pack().sphere_count[0]), dtype=float, device=device)
 
-    def touching() -> bool:
+    def touching() -> np.ndarray:
         x = wp.array(world.rigid_sphere_positions(), dtype=wp.vec3, device=device)
         wp.launch(static_overlap_depth, len(x), [rigid.static_hash.id, rigid.static_x, rigid.static_r,
-                                                 rigid.static_reach, x, r, depth], device=device)
-        return bool((depth.numpy() > 0.0).any())
+                                                 rigid.static_reach, *rigid.solids, x, r, depth], device=device)
+        return depth.numpy() > 0.0
 
-    frame_dt, touched, contact_time = 1e-3 / v0, False, 0.0
+    frame_dt, touched, contact_time = 1e-3 / v0, None, 0.0
     for _ in range(int(0.05 / frame_dt)):
         world.step_frame(frame_dt)
-        if touching():
-            touched, contact_time = True, contact_time + frame_dt
-        elif touched:
+        now = touching()
+        if now.any():
+            touched, contact_time = (now if touched is None else touched | now), contact_time + frame_dt
+        elif touched is not None:
             break
-    v = world.body_velocities()
-    e_body = float(v[0][0, 2]) / v0
-    return {"e": e_body, "spin_after": float(np.linalg.norm(v[1][0])), "contact_time": contact_time,
-            "spheres": int(rigid.arrays.sphere_count[0]), "separated": touched and not touching()}
+    a = rigid.arrays
+    lever = world.rigid_sphere_positions().astype(np.float64)[touched].mean(axis=0) - a.x[0]  # contact centroid
+    v_point = a.v[0] + np.cross(a.w[0], lever)
+    return {"e": float(v_point[2]) / v0, "e_com": float(a.v[0, 2]) / v0, "spin_after": float(np.linalg.norm(a.w[0])),
+            "contact_time": contact_time, "spheres": int(a.sphere_count[0]), "spheres_touched": int(touched.sum()),
+            "separated": touched is not None and not touching().any()}
 
 
 def case_restitution(device: str, quick: bool) -> dict:
@@ -271,7 +274,13 @@ def case_momentum(device: str, quick: bool, coupling: str = "boundary", override
 
 # -- stacking ----------------------------------------------------------------------------------------
 def case_stack(device: str, quick: bool, duration: float | None = None) -> dict:
-    """Five stacked boxes on the floor, sleeping off: largest tilt over 10 s (bound 2 deg)."""
+    """Five boxes on the floor, sleeping off, over 10 s (quick: 3 s; aligned stacks 1 s):
+
+    - the ``stack`` scene, each box nested in the lattice hollows of the one below: largest tilt
+      (bound 2 deg);
+    - aligned (:func:`aligned_stack`, sphere on sphere, so only friction holds it): friction 0.5
+      holds within 2 deg, and friction 0 must slide (lateral drift > 2 mm: the negative control).
+    """
     duration = duration or (3.0 if quick else 10.0)
     scene = load_scene("stack", {"sleep_time": 0.0})
     world = World(scene.finalize(device))
@@ -287,9 +296,107 @@ def case_stack(device: str, quick: bool, duration: float | None = None) -> dict:
 
     _run(world, duration, every=measure)
     z = world.body_poses()[1][:, 2]
+    aligned_duration = 1.0 if quick else duration
+    held = aligned_stack(device, 0.5, aligned_duration)
+    free = aligned_stack(device, 0.0, aligned_duration)
+    passed = tilt[0] < 2.0 and held["max_tilt_deg"] < 2.0 and free["max_lateral_drift"] > ALIGNED_SLIDE
     return {"max_tilt_deg": tilt[0], "max_lateral_drift": drift[0], "duration": duration,
-            "top_height": float(z.max()), "bound_tilt_deg": 2.0, "passed": tilt[0] < 2.0}
+            "top_height": float(z.max()), "aligned_max_tilt_deg": held["max_tilt_deg"],
+            "aligned_max_lateral_drift": held["max_lateral_drift"],
+            "aligned_mu0_max_tilt_deg": free["max_tilt_deg"], "aligned_mu0_max_lateral_drift": free["max_lateral_drift"],
+            "aligned_duration": aligned_duration, "bound_tilt_deg": 2.0, "bound_aligned_mu0_min_drift": ALIGNED_SLIDE,
+            "passed": passed}
+
+
+ALIGNED_SLIDE = 0.002  # [m] the frictionless aligned stack must slide at least this far (negative control)
+
+
+# -- friction: incline and aligned stack ----------------------------------------------------------------
+def _plane_world(device: str, normal, size, **params) -> World:
+    from ..sim.config import SolverConfig
+    from ..sim.model import ModelBuilder
+
+    builder = ModelBuilder(SolverConfig.from_mapping({"spacing": 0.02, "sleep_time": 0.0, **params}))
+    builder.add_plane([0.0, 0.0, 0.0], normal, size, name="floor")
+    return World(builder.finalize(device))
+
+
+def slide_on_incline(device: str, theta_deg: float, mu: float, duration: float) -> dict:
+    """A 0.1 m box (0.5 kg, 125 spheres) released at rest on a plane inclined by theta [deg] with
+    friction mu: its displacement down the slope (in all, and ``creep`` after the first 0.1 s, once
+    the tangential springs carry the load), and its acceleration (least-squares parabola after
+    the first 0.1 s) against g (sin theta - mu cos theta) when that is positive."""
+    from ..sim.rigid.spec import BodySpec
+
+    theta = math.radians(theta_deg)
+    normal = np.array([-math.sin(theta), 0.0, math.cos(theta)])
+    down = np.array([-math.cos(theta), 0.0, -math.sin(theta)])
+    world = _plane_world(device, normal, [0.4, 2.5])  # (across, along the slope)
+    q = (0.0, -math.sin(0.5 * theta), 0.0, math.cos(0.5 * theta))  # turned onto the slope
+    start = 0.05 * normal - 1.0 * down  # sphere centres r above the plane, 1 m up the slope
+    world.add_body(BodySpec("box", "box", (0.1, 0.1, 0.1), position=tuple(start), orientation=q, friction=mu,
+                            density=500.0))
+    x0 = float(world.body_centers_of_mass()[0] @ down)
+    ts, xs = [], []
+    _run(world, duration, every=lambda w: (ts.append(w.time), xs.append(float(w.body_centers_of_mass()[0] @ down) - x0)))
+    ts, xs = np.array(ts), np.array(xs)
+    late = ts > 0.1
+    expected = G * (math.sin(theta) - mu * math.cos(theta))
+    accel = 2.0 * float(np.polyfit(ts[late], xs[late], 2)[0])
+    creep = float(xs[-1] - xs[late][0])  # after the springs have taken the load
+    out = {"theta_deg": theta_deg, "mu": mu, "displacement": float(xs[-1]), "creep": creep, "acceleration": accel,
+           "acceleration_expected": max(expected, 0.0), "sticks_expected": expected <= 0.0}
+    out["acceleration_error"] = abs(accel - expected) / expected if expected > 0.0 else None
+    return out
+
+
+INCLINE_RUNS = ((20.0, 0.5), (25.0, 0.5), (30.0, 0.3), (40.0, 0.5), (20.0, 0.0))
+QUICK_INCLINE_RUNS = ((20.0, 0.5), (30.0, 0.3))
+STICK_BOUND = 1e-5  # [m] a box with tan theta < mu creeps less than this after settling (1 um/s over 1 s)
+SLIDE_BOUND = 0.03  # acceleration error above the friction angle
+
+
+def case_incline(device: str, quick: bool) -> dict:
+    """Box on an incline (:func:`slide_on_incline`): below the friction angle (tan theta < mu) it
+    must stick (creep < 10 um after the first 0.1 s; the springs taking the load move it ~0.1 mm
+    before), above it slide at g (sin theta - mu cos theta)
+    within 3 % (mu = 0: g sin theta). 1 s each (quick: 0.5 s, two runs)."""
+    runs = QUICK_INCLINE_RUNS if quick else INCLINE_RUNS
+    duration = 0.5 if quick else 1.0
+    out = [slide_on_incline(device, theta, mu, duration) for theta, mu in runs]
+    stick = [abs(r["creep"]) for r in out if r["sticks_expected"]]
+    slide = [r["acceleration_error"] for r in out if not r["sticks_expected"]]
+    return {"runs": out, "max_stick_creep": max(stick), "max_slide_acceleration_error": max(slide),
+            "max_stick_displacement": max(abs(r["displacement"]) for r in out if r["sticks_expected"]),
+            "duration": duration, "bound_stick_creep": STICK_BOUND, "bound_slide_acceleration_error": SLIDE_BOUND,
+            "passed": max(stick) < STICK_BOUND and max(slide) < SLIDE_BOUND}
+
+
+def aligned_stack(device: str, mu: float, duration: float, boxes: int = 5, offset: float = 0.0005) -> dict:
+    """``boxes`` 0.1 m boxes stacked sphere on sphere (each lattice straight above the one below,
+    not in its hollows), every other box ``offset`` [m] off the axis so that no sphere sits exactly
+    on top of another (balanced only by friction), on a floor plane, friction mu: the largest tilt
+    [deg] and lateral drift [m] over ``duration`` [s]."""
+    from ..sim.rigid.spec import BodySpec
+
+    world = _plane_world(device, [0.0, 0.0, 1.0], [1.0, 1.0])
+    for k in range(boxes):
+        off = offset * (k % 2)
+        world.add_body(BodySpec(f"box{k}", "box", (0.1, 0.1, 0.1), position=(off, off, 0.05 + 0.1 * k), friction=mu,
+                                density=500.0))
+    tilt, drift = [0.0], [0.0]
+    x0 = world.body_poses()[1].copy()
+
+    def measure(w):
+        _, pos, quat = w.body_poses()
+        r = quat_to_matrix_np(quat)
+        tilt[0] = max(tilt[0], float(np.degrees(np.arccos(np.clip(np.abs(r[:, 2, 2]), 0, 1))).max()))
+        drift[0] = max(drift[0], float(np.linalg.norm(pos[:, :2] - x0[:, :2], axis=1).max()))
+
+    _run(world, duration, every=measure)
+    return {"mu": mu, "max_tilt_deg": tilt[0], "max_lateral_drift": drift[0],
+            "top_height": float(world.body_poses()[1][:, 2].max())}
 
 
 CASES = {"floating_box": case_floating_box, "restitution": case_restitution, "momentum": case_momentum,
-         "stack": case_stack}
+         "stack": case_stack, "incline": case_incline}

@@ -1,13 +1,16 @@
 """DEM narrow phase: sphere-sphere contact forces of active body spheres (paper §5.3-5.4).
 
 Normal force: linear spring-dashpot on the overlap delta = r_i + r_j - |x_i - x_j| > 0,
-``F_n = k delta - c v_n`` with ``c = 2 zeta sqrt(k m_eff)`` and
-``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` (restitution e of the pair: the smaller of the two).
-The force is not clamped at zero, so a free contact has exactly the analytic restitution and
-duration ``t_c = pi / omega_d`` (separation at zero overlap). k is per body (the solver raises it
-for fast bodies so that a face impact stops within a fraction of a sphere radius, see
-:mod:`.rigid.solver`); a pair uses the larger of its two bodies' k, or more when the contact
-began fast on a single sphere (:func:`sticky_pair`). Neither changes e (c grows with sqrt(k)).
+``F_n = k delta - c v_n`` with ``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` (restitution e of the pair:
+the smaller of the two) and the dashpot sized for the share of the bodies' mass the contact
+carries (:func:`damping_mass`, from the per-body sums of :func:`spring_normal_sums`), so that a
+body of many spheres rebounds with e; the force is divided by ``1 + zeta omega dt``
+(trapezoidal dashpot, :func:`dem_pair_force_sticky`). It is not clamped at zero, so a free
+contact has the analytic restitution and duration ``t_c = pi / omega_d`` (separation at zero
+overlap). k is per body (the solver raises it for fast bodies so that a face impact stops within
+a fraction of a sphere radius, see :mod:`.rigid.solver`); a pair uses the larger of its two
+bodies' k, or more when the contact began fast on a single sphere, and keeps the k it began with
+(:func:`pair_stiffness`). Neither changes e (c grows with sqrt(k)).
 
 Separation cap: a pair of bodies that was spawned overlapping (either body flagged
 "separating") is pushed apart no faster than ``max_separation_speed``: the push is limited to
@@ -17,8 +20,9 @@ each body), so the pairs of one body together can at most bring the normal separ
 any of its points up to v_max, never past it, even through the spin they cause; such a pair
 never pulls, and its friction is bounded the same way (``m_cap |v_t| / dt``): deep overlaps
 make tens of pairs per sphere, whose summed explicit damping would otherwise overshoot and feed
-energy in. Other contacts (impacts, rebounds, resting) are not capped. Fluid particles in 'dem'
-coupling use the cap with the pair's own reduced mass.
+energy in; capped pairs push along the bodies' centre line (:func:`centre_line`). Other contacts
+(impacts, rebounds, resting) are not capped. Fluid particles in 'dem' coupling use the cap with
+the pair's own reduced mass.
 
 Tangential force (Cundall-Strack): a tangential spring ``k_t = TANGENT_STIFFNESS k`` on the
 stretch xi accumulated from the slip velocity over the contact's life (kept per sphere in
@@ -29,11 +33,13 @@ leaning in a pile, sticks instead of creeping. Without a free slot (or for cappe
 friction is viscous only, ``F_t = -min(mu F_n+, c_t |v_t|) t``. Both spheres of a pair keep
 mirrored stretches (same update with negated inputs), so the pair forces stay exact opposites.
 
-m_eff uses the masses of the two spheres (body mass / sphere count; a static partner is
-infinitely heavy). Every pair force is computed from both sides with the same function and
-arguments in mirrored order, so the two results are exact negatives (no float atomics).
-Kinds of partner: other bodies' spheres (dynamic hash, cell = sphere diameter), static samples
-and static bodies' spheres (static hash, built once), fluid particles ('dem' coupling only).
+m_eff (tangential viscous term, capped and fluid pairs) uses the masses of the two spheres (body
+mass / sphere count; a static partner is infinitely heavy). Every pair force is computed from
+both sides with the same function and arguments in mirrored order, so the two results are exact
+negatives (no float atomics). Kinds of partner: other bodies' spheres (dynamic hash, cell =
+sphere diameter), static solids (planes, tanks, boxes as oriented boxes, exact:
+:func:`solid_partner`), static contact points (mesh samples and static bodies' spheres; static
+hash, built once), fluid particles ('dem' coupling only).
 """
 
 from __future__ import annotations
@@ -146,6 +152,21 @@ def dem_pair_force_sticky(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.
 
 
 @wp.func
+def centre_line(d: wp.vec3, dist: float, lever_i: wp.vec3d, lever_j: wp.vec3d):
+    """d (= x_i - x_j, length dist) turned onto the line from body j's COM to body i's (levers: sphere
+    minus COM [m]); d itself if the COMs coincide. Two sphere lattices spawned into each other
+    interlock: their pair normals point every way and the capped pushes cancel (2 of 10 boxes spawned
+    within 5 cm stayed 0.53 r deep, moving as one); along the centre line every pair pushes the
+    same way, and the cap still bounds the push."""
+    c = d - wp.vec3(wp.float32(lever_i[0] - lever_j[0]), wp.float32(lever_i[1] - lever_j[1]),
+                    wp.float32(lever_i[2] - lever_j[2]))
+    length = wp.length(c)
+    if length <= 1e-6 * dist:
+        return d
+    return (dist / length) * c
+
+
+@wp.func
 def find_slot(keys: wp.array(dtype=int), stamps: wp.array(dtype=int), base: int, key: int, step: int):
     """(slot holding ``key`` from the previous substep or -1, a free slot or -1) among FRICTION_SLOTS
     slots from ``base``. Free: not written in this or the previous substep."""
@@ -158,6 +179,49 @@ def find_slot(keys: wp.array(dtype=int), stamps: wp.array(dtype=int), base: int,
         if stamp < step - 1 and free < 0:
             free = base + m
     return found, free
+
+
+SOLID_KEY = -(1 << 30)  # friction-history key of static solid s: SOLID_KEY - s (static points: -1 - j)
+
+
+@wp.func
+def contact_radius(ri: float, rj: float):
+    """Radius [m] an overlap is measured against: the smaller sphere's, or ri against a solid's
+    face (:func:`solid_partner`, rj = 0) or inside it (rj > ri)."""
+    if rj <= 0.0 or rj > ri:
+        return ri
+    return rj
+
+
+@wp.func
+def solid_partner(x: wp.vec3, r: float, center: wp.vec3, axes: wp.mat33, half: wp.vec3):
+    """(d, dist, rj): a virtual partner sphere that gives sphere (x, r) the exact overlap and
+    normal of a static oriented box (centre [m], axes: rows = its local x, y, z; half extents
+    [m]), for the pair functions: d = x - partner, overlap (r + rj) - dist.
+
+    Outside the box: the partner is the closest surface point (rj = 0), normal from it to x, so
+    faces are flat and edges rounded; a sphere slides along a face as along a true plane (a lattice
+    of samples has hollows 0.3 dx deep between its spheres, which lock a resting box in place at
+    any slope below 45 deg). Inside: the nearest face's outward normal, overlap r + its depth."""
+    local = axes * (x - center)
+    clamped = wp.vec3(wp.clamp(local[0], -half[0], half[0]), wp.clamp(local[1], -half[1], half[1]),
+                      wp.clamp(local[2], -half[2], half[2]))
+    diff = local - clamped
+    out = wp.length(diff)
+    if out > 0.0:
+        return wp.transpose(axes) * diff, out, 0.0
+    axis = int(0)
+    depth = half[0] - wp.abs(local[0])
+    for m in range(1, 3):
+        dm = half[m] - wp.abs(local[m])
+        if dm < depth:
+            depth = dm
+            axis = m
+    side = float(1.0)
+    if local[axis] < 0.0:
+        side = -1.0
+    n = side * wp.vec3(axes[axis, 0], axes[axis, 1], axes[axis, 2])
+    return r * n, r, r + depth
 
 
 @wp.func
@@ -181,7 +245,7 @@ def pair_stiffness(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, w
         return k, -1, 0
     n = d / dist
     approach = wp.max(-wp.dot(contact_velocity(n, (ri + rj) - dist, ri, rj, vi, wi, vj, wj), n), 0.0)
-    stop = approach / (impact_overlap * wp.min(ri, rj))
+    stop = approach / (impact_overlap * contact_radius(ri, rj))
     return wp.max(k, wp.min(body_mass * stop * stop, PAIR_STIFFNESS_LIMIT * k)), free, 0
 
 
@@ -250,7 +314,9 @@ def spring_normal_sums(
         body_stiffness: wp.array(dtype=float), body_mass: wp.array(dtype=float),
         body_separating: wp.array(dtype=int), rigid_reach: float,
         static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
-        has_static: int, static_reach: float, sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int),
+        has_static: int, static_reach: float, solid_center: wp.array(dtype=wp.vec3),
+        solid_axes: wp.array(dtype=wp.mat33), solid_half: wp.array(dtype=wp.vec3),
+        sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int),
         slot_stamp: wp.array(dtype=int), slot_touch_k: wp.array(dtype=float), impact_overlap: float, step: int,
         sum_out: wp.array(dtype=wp.vec3d)):
     """Per active sphere: sum of k n [N/m] over the uncapped contacts :func:`compute_sphere_contacts`
@@ -292,6 +358,12 @@ def spring_normal_sums(
                                                 impact_overlap, slot_key, slot_stamp, slot_touch_k, base, -1 - j,
                                                 step)
                 total += to_d((kp / dist) * d)
+    for c in range(solid_center.shape[0]):
+        d, dist, rj = solid_partner(xi, ri, solid_center[c], solid_axes[c], solid_half[c])
+        if dist < ri + rj and dist > 0.0:
+            kp, slot, held = pair_stiffness(d, dist, ri, rj, vi, wi, zero, zero, ki, body_mass[b], impact_overlap,
+                                            slot_key, slot_stamp, slot_touch_k, base, SOLID_KEY - c, step)
+            total += to_d((kp / dist) * d)
     sum_out[s] = total
 
 
@@ -337,9 +409,11 @@ def reduce_body_overlaps(sphere_start: wp.array(dtype=int), sphere_count: wp.arr
 
 @wp.kernel
 def static_overlap_depth(static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3),
-                         static_r: wp.array(dtype=float), static_reach: float, points: wp.array(dtype=wp.vec3),
-                         radius: float, depth_out: wp.array(dtype=float)):
-    """Deepest overlap [m] of each sphere (centre ``points``, ``radius``) with a static contact point."""
+                         static_r: wp.array(dtype=float), static_reach: float, solid_center: wp.array(dtype=wp.vec3),
+                         solid_axes: wp.array(dtype=wp.mat33), solid_half: wp.array(dtype=wp.vec3),
+                         points: wp.array(dtype=wp.vec3), radius: float, depth_out: wp.array(dtype=float)):
+    """Deepest overlap [m] of each sphere (centre ``points``, ``radius``) with static geometry: a
+    static contact point, or a solid (r + its depth when the centre is inside, :func:`solid_partner`)."""
     s = wp.tid()
     xi = points[s]
     depth = float(0.0)
@@ -347,6 +421,9 @@ def static_overlap_depth(static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec
     j = int(0)
     while wp.hash_grid_query_next(q, j):
         depth = wp.max(depth, radius + static_r[j] - wp.length(xi - static_x[j]))
+    for c in range(solid_center.shape[0]):
+        d, dist, rj = solid_partner(xi, radius, solid_center[c], solid_axes[c], solid_half[c])
+        depth = wp.max(depth, radius + rj - dist)
     depth_out[s] = depth
 
 
@@ -363,7 +440,8 @@ def compute_sphere_contacts(
         sphere_lever: wp.array(dtype=wp.vec3d),
         rigid_reach: float, max_sep: float, inv_dt: float,
         static_grid: wp.uint64, static_x: wp.array(dtype=wp.vec3), static_r: wp.array(dtype=float),
-        has_static: int, static_reach: float,
+        has_static: int, static_reach: float, solid_center: wp.array(dtype=wp.vec3),
+        solid_axes: wp.array(dtype=wp.mat33), solid_half: wp.array(dtype=wp.vec3),
         fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
         has_fluid: int, fluid_radius: float, fluid_mass: float, fluid_omega2: float,
         sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int), slot_stamp: wp.array(dtype=int),
@@ -422,9 +500,9 @@ def compute_sphere_contacts(
                 eij = wp.min(ei, body_restitution[bj])
                 muij = wp.min(mui, body_friction[bj])
                 fij = wp.vec3(0.0)
-                if cap_mass > 0.0:
-                    fij = dem_pair_force(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij,
-                                         cap_mass, max_sep, inv_dt)
+                if cap_mass > 0.0:  # a spawn overlap: pushed apart along the bodies' centre line
+                    fij = dem_pair_force(centre_line(d, dist, lever_i, sphere_lever[j]), dist, ri, rj, vi, wi,
+                                         sv[j], sphere_w[j], m_eff, kij, eij, muij, cap_mass, max_sep, inv_dt)
                 else:
                     big_i = body_mass[b]
                     big_j = body_mass[bj]
@@ -450,6 +528,15 @@ def compute_sphere_contacts(
                                   slot_touch_k, base, -1 - j, step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
+    for c in range(solid_center.shape[0]):
+        d, dist, rj = solid_partner(xi, ri, solid_center[c], solid_axes[c], solid_half[c])
+        if dist < ri + rj and dist > 0.0:
+            mode = body_response(d / dist, lever_i, body_acc[b], body_alpha[b])
+            fij = sticky_pair(d, dist, ri, rj, vi, wi, zero, zero, mi, ki, ei, mui, max_sep, inv_dt, body_mass[b],
+                              impact_overlap, mode, inv_mi, slot_key, slot_stamp, slot_stretch, slot_touch_k, base,
+                              SOLID_KEY - c, step)
+            f += to_d(fij)
+            t += contact_torque(d, dist, ri, rj, fij)
     if has_fluid:
         qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
         while wp.hash_grid_query_next(qf, j):

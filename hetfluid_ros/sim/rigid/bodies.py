@@ -523,9 +523,9 @@ def cap_separating_bodies(v: wp.array(dtype=wp.vec3d), w: wp.array(dtype=wp.vec3
         return
     limit = wp.max(speed_cap, wp.length(v_start[k] + gravity * dt))
     speed = wp.length(v[k])
-    if speed > limit:
-        v[k] = v[k] * (limit / speed)
+    if speed > limit:  # scaled a rounding below the limit, so that |v| never reads above it
+        v[k] = v[k] * (limit / speed * (wp.float64(1.0) - wp.float64(1.0e-12)))
     spin_limit = wp.max(spin_cap[k], wp.length(w_start[k]))
     spin = wp.length(w[k])
     if spin > spin_limit:
-        w[k] = w[k] * (spin_limit / spin)
+        w[k] = w[k] * (spin_limit / spin * (wp.float64(1.0) - wp.float64(1.0e-12)))

@@ -257,9 +257,8 @@ class RigidSolver:
         radius = shape.spheres.radius
         x, q, _, _ = initial_state(spec, shape)
         centers = x + rotate_np(np.repeat(q[None], shape.spheres.sphere_count, 0), np.asarray(shape.spheres.centers))
-        boxes = [(o.params["lo"], o.params["hi"]) for o in self.model.statics if o.kind == "box"]
         clearance = StaticClearance(self.static_hash, self.static_x, self.static_r, self.static_reach, self.device,
-                                    boxes)
+                                    self.solids)
         normals = [o.params["normal"] for o in self.model.statics if o.kind == "plane"]
         max_shift = 2.0 * shape.bound_radius + 2.0 * self.model.h
         shift = clearance.push_out(centers, radius, SPAWN_OVERLAP * radius, max_shift, normals)
@@ -297,7 +296,13 @@ class RigidSolver:
         self.contact_step = 0
 
     def _rebuild_static(self) -> None:
+        """Static contact geometry: the model's solids (planes, tanks, boxes as oriented boxes,
+        touched exactly, :func:`..contact.solid_partner`), plus contact points for what has no
+        solid: mesh samples (radius dx/2) and static bodies' spheres. The broad phase's static
+        boxes group every sample, so they cover the solids' surfaces too."""
         m = self.model
+        self.solids = (m.solid_center, m.solid_axes, m.solid_half)
+        no_solid = m.sample_solid.numpy() < 0 if m.boundary_count else np.zeros(0, bool)
         pts = [m.boundary_positions_host]
         radii = [np.full(m.boundary_count, 0.5 * self.config.spacing)]
         samples = []
@@ -311,15 +316,15 @@ class RigidSolver:
             radii.append(np.full(len(shape.spheres.centers), shape.spheres.radius))
             if len(shape.samples):
                 samples.append(com + rotate_np(np.repeat(q, len(shape.samples), 0), shape.samples))
-        points = np.concatenate(pts) if pts else np.zeros((0, 3))
-        radius = np.concatenate(radii) if radii else np.zeros(0)
-        self.static_points_host, self.static_radius_host = points, radius
+        points = np.concatenate(pts)
+        radius = np.concatenate(radii)
+        contact = np.concatenate([no_solid, np.ones(len(points) - m.boundary_count, bool)])
         with wp.ScopedDevice(self.device):
-            self.static_x = wp.array(points.astype(np.float32), dtype=wp.vec3)
-            self.static_r = wp.array(radius.astype(np.float32), dtype=float)
+            self.static_x = wp.array(points[contact].astype(np.float32), dtype=wp.vec3)
+            self.static_r = wp.array(radius[contact].astype(np.float32), dtype=float)
             self.static_hash = SpatialHash(m.h, self.device)
             self.static_hash.build(self.static_x)
-        self.static_reach = float(radius.max(initial=0.0))
+        self.static_reach = float(radius[contact].max(initial=0.0))
         self.static_lo, self.static_hi = _static_boxes(points, radius, STATIC_BOX_CELLS * m.h)
         extra = np.concatenate(samples) if samples else np.zeros((0, 3))
         self.fluid_boundary = BoundarySet.extended(m, extra, np.full(len(extra), m.particle_mass),
@@ -638,14 +643,15 @@ class RigidSolver:
             fgrid = fluid.fluid_hash.id if dem_fluid else self.rigid_hash.id
             fx = state.x if dem_fluid else self.sx
             fv = state.v if dem_fluid else self.sv
-            has_static = 1 if self.static_x.shape[0] else 0
+            has_static = 1 if self.static_x.shape[0] else 0  # contact points; solids are looped directly
             if self.any_separating:
                 self._count_overlaps()
             static_grid = self.static_hash.id if has_static else self.rigid_hash.id
             self.launches.launch("spring_normal_sums", spring_normal_sums, self.sphere_total, [self.rigid_hash.id,
                                  self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_stiffness,
                                  self.b_mass, self.b_separating, self.rigid_reach, static_grid, self.static_x,
-                                 self.static_r, has_static, self.static_reach, self.s_global, self.slot_key,
+                                 self.static_r, has_static, self.static_reach, *self.solids, self.s_global,
+                                 self.slot_key,
                                  self.slot_stamp, self.slot_touch_k, IMPACT_OVERLAP, self.contact_step,
                                  self.s_spring])
             self.launches.launch("contact_modes", contact_modes, self.body_count, [self.b_sphere_start,
@@ -657,8 +663,8 @@ class RigidSolver:
                                  self.b_mass, self.b_point_mass, self.b_separating, self.b_overlap_pairs,
                                  self.b_inv_mass, self.b_acc, self.b_alpha, self.s_lever, self.rigid_reach,
                                  cfg.max_separation_speed, 1.0 / dt, static_grid, self.static_x, self.static_r,
-                                 has_static, self.static_reach, fgrid, fx, fv, dem_fluid, 0.5 * cfg.spacing,
-                                 m.particle_mass, self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp,
+                                 has_static, self.static_reach, *self.solids, fgrid, fx, fv, dem_fluid,
+                                 0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp,
                                  self.slot_stretch, self.slot_touch_k, IMPACT_OVERLAP, self.contact_step,
                                  self.s_force, self.s_torque])
             self.contact_step += 1

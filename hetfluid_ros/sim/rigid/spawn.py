@@ -2,10 +2,10 @@
 
 A dynamic body spawned into static geometry (a floor, a tank wall, a static body) is moved out
 along the shortest of a set of candidate directions (the 26 cube directions plus the normals of
-the scene's planes) to the first position where no sphere overlaps a static contact point by
-more than ``CLEARANCE`` radii; if none lies within ``max_shift`` the spawn is refused (ValueError).
-A spring alone cannot do this: a sphere centre that starts past the first sample layer of a
-wall is pushed both ways and stays inside.
+the scene's planes) to the first position where no sphere overlaps static geometry by more
+than ``CLEARANCE`` radii; if none lies within ``max_shift`` the spawn is refused (ValueError).
+A spring alone cannot do this: a sphere centre deep inside a wall is pushed out along the
+nearest face, which for a thin wall may be the far one.
 
 Body-body overlap at spawn is allowed; such bodies are flagged "separating" and the contact
 kernel pushes them apart no faster than ``max_separation_speed`` (see :mod:`..contact`).
@@ -35,37 +35,23 @@ def _directions(plane_normals) -> np.ndarray:
 
 
 class StaticClearance:
-    """Deepest overlap [m] of a body's spheres with the static scene: its contact points (one Warp
-    launch per batch of candidate positions, on the model's device) and the volumes of solid
-    static boxes, whose samples are only a shell one kernel radius deep (a sphere in the hollow
-    middle touches no sample but is inside the solid)."""
+    """Deepest overlap [m] of a body's spheres with the static scene: its contact points and its
+    solids (oriented boxes, exact, with r + the depth of a centre inside one), one Warp launch per
+    batch of candidate positions, on the model's device."""
 
-    def __init__(self, static_hash, static_x: wp.array, static_r: wp.array, static_reach: float, device,
-                 solid_boxes=()):
+    def __init__(self, static_hash, static_x: wp.array, static_r: wp.array, static_reach: float, device, solids):
         self.hash, self.x, self.r, self.reach, self.device = static_hash, static_x, static_r, static_reach, device
-        boxes = np.asarray([(lo, hi) for lo, hi in solid_boxes], np.float64).reshape(-1, 2, 3)
-        self.box_lo, self.box_hi = boxes[:, 0], boxes[:, 1]
+        self.solids = solids  # (centres, axes, half extents) Warp arrays
 
     def depth(self, centers: np.ndarray, radius: float, shifts: np.ndarray) -> np.ndarray:
         """(m,) deepest overlap [m] of the spheres ``centers`` ((s,3) [m]) moved by each of ``shifts`` ((m,3))."""
         pts = (shifts[:, None, :] + centers[None, :, :]).reshape(-1, 3)
-        depth = self._box_depth(pts, radius)
-        if self.x.shape[0]:
-            out = wp.zeros(len(pts), dtype=float, device=self.device)
-            wp.launch(static_overlap_depth, len(pts),
-                      [self.hash.id, self.x, self.r, self.reach,
-                       wp.array(pts.astype(np.float32), dtype=wp.vec3, device=self.device), float(radius), out],
-                      device=self.device)
-            depth = np.maximum(depth, out.numpy())
-        return depth.reshape(len(shifts), len(centers)).max(axis=1)
-
-    def _box_depth(self, pts: np.ndarray, radius: float) -> np.ndarray:
-        """Per point: radius plus its depth below the nearest face of a solid box it lies in (else 0)."""
-        depth = np.zeros(len(pts))
-        for lo, hi in zip(self.box_lo, self.box_hi):
-            inside = np.minimum(pts - lo, hi - pts).min(axis=1)
-            depth = np.maximum(depth, np.where(inside > 0.0, inside + radius, 0.0))
-        return depth
+        out = wp.zeros(len(pts), dtype=float, device=self.device)
+        wp.launch(static_overlap_depth, len(pts),
+                  [self.hash.id, self.x, self.r, self.reach, *self.solids,
+                   wp.array(pts.astype(np.float32), dtype=wp.vec3, device=self.device), float(radius), out],
+                  device=self.device)
+        return out.numpy().reshape(len(shifts), len(centers)).max(axis=1)
 
     def push_out(self, centers: np.ndarray, radius: float, tolerance: float, max_shift: float,
                  plane_normals=()) -> np.ndarray | None:
