@@ -591,13 +591,14 @@ def case_coincident_particles(s: Settings) -> dict:
 
 def case_mass_ratio(s: Settings, ratio: float) -> dict:
     """A heavy box resting on a light one (density ratio ``ratio``) on a floor; 2x2x2 spheres each,
-    the heavy one shifted by a sphere radius so its spheres nest in the light one's hollows (sphere
-    on sphere would be an unstable stack) and spawned at its nested height."""
+    the heavy one straight above (sphere on sphere, held by friction) and spawned 2 mm above it.
+    (Shifted by a sphere radius into the light box's one hollow, the heavy box put the pair's
+    centre of mass over the light box's corner sphere, the edge of its footprint: at 1000:1 the
+    pair toppled, gap loss 0.11-0.13 m, while at 1:1 it stood at 2.5 deg.)"""
     b = floor_builder(contact_stiffness=1e4)
     light, heavy, r = 10.0, 10.0 * ratio, 0.025
     b.add_body(box("light", (0.1, 0.1, 0.1), (0.0, 0.0, 0.05), density=light, sphere_radius=r))
-    nested = 2 * r + math.sqrt(4 * r * r - 2 * r * r)  # COM height above the light box's: one layer in a hollow
-    b.add_body(box("heavy", (0.1, 0.1, 0.1), (r, r, 0.05 + nested + 0.002), density=heavy, sphere_radius=r))
+    b.add_body(box("heavy", (0.1, 0.1, 0.1), (0.0, 0.0, 0.15 + 0.002), density=heavy, sphere_radius=r))
     world = world_from(b, s)
     gap0 = float(np.diff(world.body_centers_of_mass()[:, 2])[0])
     gaps = []
