@@ -70,43 +70,14 @@ def run_dam_break(device: str, overrides: dict, size: str) -> dict:
 
 
 def run_hydrostatic(device: str, overrides: dict, size: str) -> dict:
+    """One settled column (the case runs Tait and Müller; here the EOS is a factor): its figures
+    against the exact column of its own EOS, so one error figure compares both."""
     from .validate import hydrostatic_figures, run_column
 
     overrides = dict(overrides)
     eos = overrides.pop("eos", "tait")  # run_column picks the Müller stiffness for the column
     world, tank = run_column(device, True, eos, progress=case_progress(), overrides=overrides)
-    figures = hydrostatic_figures(world, tank)
-    figures.update(layer_pressure_error(world))
-    return figures
-
-
-def layer_pressure_error(world: World) -> dict:
-    """Layer-mean pressure of the column's deep half against the exact hydrostatic pressure of its
-    EOS (Tait: rho0 g d; Müller, whose density rises as rho0 exp(g d / k): k rho0 (exp(g d / k) - 1)),
-    so one error figure compares both EOS. Layers one spacing thick, particles a kernel radius away
-    from walls, floor and surface (the rule of ``validate.hydrostatic_figures``)."""
-    m = world.model
-    world.refresh_fields()
-    x, p = world.positions().astype(np.float64), world.pressures().astype(np.float64)
-    dx, h, rho0 = m.config.spacing, m.h, m.rest_density
-    surface = x[:, 2].max() + 0.5 * dx
-    depth = surface - x[:, 2]
-    lo, hi = x.min(axis=0), x.max(axis=0)  # the column fills its tank's footprint
-    inner = np.all((x[:, :2] - lo[:2] > h) & (hi[:2] - x[:, :2] > h), axis=1)
-    deep = inner & (depth > 0.5 * (surface - lo[2])) & (x[:, 2] - lo[2] > h)
-    layer = np.floor(depth[deep] / dx).astype(int)
-    keys = np.unique(layer)
-    if not len(keys):
-        return {"pressure_error_exact_mean": float("nan"), "pressure_error_exact_max": float("nan")}
-    d = np.array([depth[deep][layer == k].mean() for k in keys])
-    pm = np.array([p[deep][layer == k].mean() for k in keys])
-    if m.config.eos == "mueller":
-        k_eos = m.config.mueller_stiffness
-        expected = k_eos * rho0 * np.expm1(G * d / k_eos)
-    else:
-        expected = rho0 * G * d
-    err = np.abs(pm - expected) / expected
-    return {"pressure_error_exact_mean": float(err.mean()), "pressure_error_exact_max": float(err.max())}
+    return hydrostatic_figures(world, tank)
 
 
 def run_floating_box(device: str, overrides: dict, size: str) -> dict:
@@ -183,19 +154,19 @@ def fluid_factors(viscosity: float, fluid_height: float | None) -> list:
 
 def sweeps() -> dict:
     a = 0.146  # Koshizuka & Oka column width: spacings a/n with n a multiple of 3 fill the slab exactly
-    dam = {"quick": [9, 12], "default": [9, 12, 15, 18], "fine": [12, 18, 24, 36]}
+    dam = {"quick": [9, 12], "default": [9, 12, 15, 18], "fine": [12, 18, 24, 36]}  # exact a/n: a rounded spacing can lose a lattice column
     hyd = {"quick": [5, 6], "default": [5, 6, 8, 10], "fine": [6, 10, 15, 20]}  # 0.1 m column: dx = 0.1/n
     flo = {"quick": [0.04, 0.03], "default": [0.04, 0.03, 0.024, 0.02], "fine": [0.03, 0.02, 0.015, 0.01]}
     rst = {"quick": [28, 112], "default": [28, 56, 112, 224], "fine": [28, 56, 112, 224]}
     out = {
         "dam_break": Sweep(
             "dam_break", run_dam_break, "front_rms_error_ko96", "surge-front RMS error vs Koshizuka & Oka 1996 [-]",
-            {s: [(f"dx=a/{n}", {"spacing": round(a / n, 7)}) for n in v] for s, v in dam.items()},
+            {s: [(f"dx=a/{n}", {"spacing": a / n}) for n in v] for s, v in dam.items()},
             {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, 2 * a)),
         "hydrostatic": Sweep(
-            "hydrostatic", run_hydrostatic, "pressure_error_exact_mean",
-            "layer pressure error vs exact hydrostatics, deep half [-]",
-            {s: [(f"dx={0.1 / n:.4g} m", {"spacing": round(0.1 / n, 7)}) for n in v] for s, v in hyd.items()},
+            "hydrostatic", run_hydrostatic, "pressure_error_mean",
+            "layer pressure error vs the exact column of its EOS, mean over layers [-]",
+            {s: [(f"dx={0.1 / n:.4g} m", {"spacing": 0.1 / n}) for n in v] for s, v in hyd.items()},
             {"quick": 0, "default": 1, "fine": 1}, fluid_factors(1.0, None),
             note="eos=mueller takes the Müller stiffness of validate.run_column"),
         "floating_box": Sweep(
@@ -216,7 +187,7 @@ def sweeps() -> dict:
         out["impact_pressure"] = Sweep(
             "impact_pressure", run_impact_pressure, "max_peak_error",
             "first impact-peak pressure error vs Lobovsky 2014, worst of P1/P3/P4 [-]",
-            {s: [(f"dx=H/{n}", {"spacing": round(impact.H / n, 7)}) for n in v] for s, v in fractions.items()},
+            {s: [(f"dx=H/{n}", {"spacing": impact.H / n}) for n in v] for s, v in fractions.items()},
             {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, impact.H))
     return out
 
