@@ -38,6 +38,7 @@ class Series:
     color: str | None = None
     marker: str = "o"
     annotations: list = field(default_factory=list)  # text per point (or empty)
+    size: float = 6.0  # marker size [pt]
 
 
 @dataclass
@@ -53,9 +54,9 @@ class Figure:
         self.series.append(Series(np.asarray(x, float), np.asarray(y, float), label, "line", color,
                                   annotations=list(annotations)))
 
-    def markers(self, x, y, label, color=None, marker="o", annotations=()):
+    def markers(self, x, y, label, color=None, marker="o", annotations=(), size=6.0):
         self.series.append(Series(np.asarray(x, float), np.asarray(y, float), label, "markers", color, marker,
-                                  list(annotations)))
+                                  list(annotations), size))
 
     def front(self, x, y, label):
         self.series.append(Series(np.asarray(x, float), np.asarray(y, float), label, "front", "black"))
@@ -79,7 +80,7 @@ def draw_matplotlib(spec: Figure, plt):
         if s.kind == "line":
             ax.plot(s.x, s.y, "-", color=s.color, lw=1.8, label=s.label, marker="." if len(s.x) < 12 else None)
         elif s.kind == "markers":
-            ax.plot(s.x, s.y, linestyle="none", marker=s.marker, color=s.color, ms=6, label=s.label,
+            ax.plot(s.x, s.y, linestyle="none", marker=s.marker, color=s.color, ms=s.size, label=s.label,
                     markeredgecolor="black", markeredgewidth=0.4)
         else:
             ax.plot(s.x, s.y, "-", color="black", lw=1.0, alpha=0.8, zorder=5, label=s.label)

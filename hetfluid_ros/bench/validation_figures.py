@@ -1,5 +1,6 @@
 """PNG figures of the validation cases (``hetfluid-bench validate --plot DIR``): the dam-break
-front against the experiments and the hydrostatic pressure profile against the exact column.
+front and residual column height against the experiments, the hydrostatic pressure profile
+against the exact column, and the impact pressures at the far wall against Lobovsky et al. 2014.
 
 Each names its case, resolution and device in the title, its axes with units, and every series
 with its source (figures.Figure: matplotlib, or the built-in plotter without it).
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .figures import Figure
-from .validate import DAM_A, G, load_front_data
+from .validate import DAM_A, G, load_column_height_data, load_front_data
 
 
 def dam_break_figure(result: dict, device: str) -> Figure:
@@ -29,6 +30,40 @@ def dam_break_figure(result: dict, device: str) -> Figure:
                 marker="s")
     t = np.array([0.0, 1.6])
     fig.line(t, 1.0 + 2.0 * t, "Ritter 1892 bound dZ/dT = 2 (shallow water)", color="0.55")
+    return fig
+
+
+def column_height_figure(result: dict, device: str) -> Figure:
+    height = np.array(result["column_height"])
+    fig = Figure(f"dam_break: residual column height at the back wall, dx = a/{DAM_A / result['spacing']:.0f} "
+                 f"({result['particles']} particles), device {device}\nRMS error against Martin & Moyce 1952 "
+                 f"{result.get('column_height_rms_error_mm52', float('nan')):.3f}",
+                 "tau = t sqrt(g / a) [-]", "H = column height / (2 a) [-]")
+    fig.line(height[:, 0], height[:, 1], "simulation (hetfluid_ros, this run)", color="tab:blue")
+    mm = load_column_height_data()
+    fig.markers(mm[:, 0], mm[:, 1], "experiment: Martin & Moyce 1952", color="tab:green", marker="s")
+    return fig
+
+
+def impact_figure(result: dict, device: str) -> Figure:
+    from .validate_impact import H, load_pressure_data
+
+    series = result["series"]
+    t = np.array(series["t_star"])
+    diffusion = result.get("density_diffusion", 0.0)
+    fig = Figure(f"impact_pressure: far-wall pressure, dx = H/{H / result['spacing']:.0f} = "
+                 f"{result['spacing'] * 1000:.1f} mm ({result['particles']} particles), device {device}\n"
+                 f"Lobovsky et al. 2014 tank, H = {H} m, density diffusion {diffusion:g}; worst first-peak error "
+                 f"{result.get('max_peak_error', float('nan')):.2f}",
+                 "t* = t sqrt(g / H) [-]", "p* = p / (rho0 g H) [-]")
+    colors = {"P1": "tab:blue", "P3": "tab:red", "P4": "tab:green"}
+    experiment = load_pressure_data()
+    for name in (k for k in series if k != "t_star"):
+        fig.line(t, series[name], f"simulation {name} (hetfluid_ros, this run)", color=colors.get(name))
+        if name in experiment:
+            e = experiment[name]
+            fig.markers(e[:, 0], e[:, 1], f"experiment {name}: Lobovsky et al. 2014", color=colors.get(name),
+                        marker="s", size=3.0)
     return fig
 
 
@@ -56,6 +91,10 @@ def plot_cases(results: dict, folder, device: str = "cpu") -> list[str]:
     figures = []
     if "dam_break" in results:
         figures.append(("dam_break_front.png", dam_break_figure(results["dam_break"], device)))
+        if results["dam_break"].get("column_height"):
+            figures.append(("dam_break_column_height.png", column_height_figure(results["dam_break"], device)))
+    if results.get("impact_pressure", {}).get("series"):
+        figures.append(("impact_pressure.png", impact_figure(results["impact_pressure"], device)))
     if results.get("hydrostatic", {}).get("pressure_profile"):
         figures.append(("hydrostatic_pressure.png", hydrostatic_figure(results["hydrostatic"], device)))
     written = []
