@@ -120,3 +120,12 @@ def test_the_run_summary_counts_the_removed_fluid(tmp_path, capsys):
     # the clump falls out of the domain (0.05 m below the floor) within 8 frames
     assert main(["--scene", str(scene), "--device", "cpu", "--steps", "10", "--quiet", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["fluid_removed_outside_domain"] == 8
+
+
+def test_dem_coupling_with_floating_bodies_warns_at_load():
+    """'dem' gives bodies no part in the fluid density (no buoyancy): the scene says so; the
+    same scene under 'boundary' coupling, or 'dem' without fluid, does not."""
+    dem = load_scene("floating_box", {"coupling": "dem", "spacing": 0.04})
+    assert any("coupling: 'dem'" in w and "buoyancy" in w for w in dem.warnings)
+    assert not load_scene("floating_box", {"spacing": 0.04}).warnings
+    assert not any("coupling" in w for w in load_scene("bounce", {"coupling": "dem"}).warnings)
