@@ -129,3 +129,14 @@ def test_dem_coupling_with_floating_bodies_warns_at_load():
     assert any("coupling: 'dem'" in w and "buoyancy" in w for w in dem.warnings)
     assert not load_scene("floating_box", {"spacing": 0.04}).warnings
     assert not any("coupling" in w for w in load_scene("bounce", {"coupling": "dem"}).warnings)
+
+
+def test_status_counts_the_removed_fluid():
+    """The node's 'hetfluid: simulation' status carries the same count as the World."""
+    from hetfluid_ros.io import convert
+    from hetfluid_ros.ros.runner import SimRunner, sim_status
+
+    runner = SimRunner(thrown_clump(DOMAIN_SCENE))
+    runner.step()
+    values = convert.diagnostic_values(sim_status(runner, {}, "ok", "running"))
+    assert values["fluid_removed_outside_domain"] == "8"
