@@ -100,7 +100,8 @@ class SolverConfig:
                            "or 'dem' (spring-dashpot between fluid particles and body spheres)",
                            choices=("boundary", "dem"))
     broad_phase: str = _param("heterogeneous", "'heterogeneous': only bodies the CPU broad phase flags go through "
-                              "the GPU narrow phase, the rest fly free on the CPU; 'gpu_all': every body, every step",
+                              "the GPU narrow phase, the rest fly free (one launch per window); 'gpu_all': every "
+                              "body, every step",
                               choices=("heterogeneous", "gpu_all"))
     broad_phase_interval: float = _param(0.0, "time between CPU broad phases (body AABBs widened by 1.5x their travel "
                                          "over it); 0 = one fluid CFL step", "s", 0.0, 1.0)

@@ -266,8 +266,8 @@ class World:
 
         Without bodies: equal substeps of the fluid's stable dt. With bodies the frame is split
         into broad-phase windows (``broad_phase_interval``, default one fluid step): each window
-        runs the CPU broad phase, launches its fluid steps, integrates the free bodies on the
-        CPU meanwhile, and copies the active bodies back. Multi-rate: when bodies flagged in
+        runs the CPU broad phase, launches its fluid steps and one free-flight launch for the bodies
+        that touch nothing, and copies the bodies back. Multi-rate: when bodies flagged in
         contact need a shorter step (the DEM contact limit), only the rigid and contact kernels
         sub-cycle at it; the fluid passes run once per fluid step, and the fluid's push on the
         bodies (evaluated with the fluid) is held over that step's contact substeps. A substep
@@ -303,7 +303,7 @@ class World:
             done = self._run_steps(fluid_steps, dt_step, rigid_steps, check)
             if done < substeps:
                 return total + done, min(dt_min, dt), 0, dict(rigid.info)
-            rigid.integrate_free(substeps, dt)  # CPU work while the GPU runs the queued substeps
+            rigid.integrate_free(substeps, dt)  # one launch, queued behind the substeps
             bad_bodies = rigid.finish_frame(window)
             total += substeps
             fluid_total += fluid_steps

@@ -18,10 +18,11 @@ force F and torque T (world frame, about the COM)::
     v' = v + a dt;  w' = w + alpha dt
     x' = x + v' dt (explicit: v dt);  q' = normalise(q + dt/2 (w', 0) (x) q)  (explicit: w)
 
-The same operations, in the same order, run in numpy (bodies that fly free on the CPU) and in
-the Warp kernel (active bodies, float64), so a free body's trajectory does not depend on where
-it was integrated: on the CPU device both are bit-identical (checked by the tests); on CUDA the
-compiler may fuse multiply-adds, so the two agree to float64 rounding (~1e-16 relative).
+One device function, :func:`step_body`, does it for the active bodies (:func:`integrate_bodies`)
+and for the free ones (:func:`integrate_free_bodies`, zero force, all of a window's substeps in one
+launch), so a body's trajectory does not depend on whether it flew free. :func:`integrate_np` is
+the same operations in numpy, the tests' reference (bit-identical on the CPU device; on CUDA the
+compiler may fuse multiply-adds, so the two agree to float64 rounding, ~1e-16 relative).
 """
 
 from __future__ import annotations
