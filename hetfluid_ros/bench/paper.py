@@ -22,7 +22,10 @@ Figures: IPS = substeps per second of ``World.step_frame`` wall time. FPS as the
 iteration plus one render): 1 / (1/IPS + t_out), where t_out is the wall time of one frame's
 output, i.e. the fluid cloud and the body poses read back and packed into ROS messages (the
 same packing without message classes where ROS is not importable; the JSON says which).
-``frames_per_s`` is our own output rate: 1/60 s frames (all their substeps) plus their output.
+``frames_per_s`` is our own output rate: 1/60 s frames (all their substeps) plus their output;
+``realtime_factor`` simulated seconds per wall second (a substep is one contact substep; with
+multi-rate stepping the fluid passes run only once per fluid step, so compare versions by this
+figure as well as by IPS).
 """
 
 from __future__ import annotations
@@ -151,6 +154,7 @@ def run_once(fluid: int, bodies: int, mode: str, gpu: str, frames: int, warmup: 
             "steps": steps, "step_wall_s": step_wall, "ips": ips, "output_ms": 1e3 * t_out,
             "output_bytes": out_bytes, "messages": "ros" if convert is not None else "payload",
             "fps": 1.0 / (1.0 / ips + t_out), "frames_per_s": frames / (step_wall + out_wall),
+            "realtime_factor": frames * world.model.config.frame_dt / step_wall,  # simulated s per wall s
             "mean_flagged_bodies": flagged / frames, "final_poses": np.concatenate([pos, quat], 1).tolist()}
 
 
