@@ -78,7 +78,8 @@ class SolverConfig:
                                       "0 takes the kernel sum of the positions", "", 0.0, 1.0)
     negative_pressure: str = _param("clamp", "WCSPH: 'clamp' p >= 0; 'allow' keeps negative EOS pressures (suction "
                                     "behind a retreating flow, at walls too) with Monaghan's 2000 artificial "
-                                    "pressure against the tensile instability; needs density_diffusion > 0",
+                                    "pressure against the tensile instability; needs density_diffusion > 0; unstable in violent "
+                                    "flows (the dam break diverges at t = 0.23 s, docs/pressure.md)",
                                     choices=("clamp", "allow"))
     # -- pressure solver -----------------------------------------------------------------------
     pressure_solver: str = _param("wcsph", "'wcsph': weakly compressible (EOS, dt set by the sound speed); "
