@@ -158,7 +158,7 @@ def test_fluid_add_and_reset_at_frame_boundaries(scene):
 def test_output_schedule_is_a_function_of_the_frame():
     s = OutputSettings(cloud_rate=30.0, poses_rate=60.0, publish_clock=True)
     assert period_frames(30.0, 1 / 60) == 2 and period_frames(0.0, 1 / 60) == 0 and period_frames(500, 1 / 60) == 1
-    bodies = ["poses", "markers", "tf", "odometry", "wrenches"]
+    bodies = ["poses", "markers", "tf", "odometry", "wrenches", "probes"]  # probes: at the poses rate
     assert due_outputs(s, 4, 1 / 60) == ["cloud", *bodies, "clock"]
     assert due_outputs(s, 5, 1 / 60) == [*bodies, "clock"]
     assert due_outputs(OutputSettings(cloud_rate=0, poses_rate=0, publish_clock=False), 4, 1 / 60) == []
