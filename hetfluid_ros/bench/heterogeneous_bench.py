@@ -1,6 +1,8 @@
 """The paper's Table 3 on our code: teapot_rain steps/s with the heterogeneous broad phase
 against gpu_all (every body through the GPU narrow phase every step), and whether both give
-the same body trajectories.
+the same body trajectories. Every module the step launches is loaded before either clock;
+``hetfluid-bench paper`` is the fuller, fairer measurement (warm-up until the bodies are
+active, alternating order, medians).
 
 ``python -m hetfluid_ros.bench.heterogeneous_bench [--device auto] [--frames 30] [--warmup 5] [--json F]``
 """
@@ -17,11 +19,13 @@ import warp as wp
 from ..sim.device import resolve_device
 from ..sim.scenes import load_scene
 from ..sim.world import World
+from .paper import preload
 from .progress import Progress
 from .report import write_result
 
 
 def run_mode(mode: str, device: str, frames: int, warmup: int, scene: str) -> dict:
+    preload(device)  # the body, contact and coupling modules load before any clock, in both modes
     model = load_scene(scene).finalize(device)
     world = World(model, broad_phase=mode)
     bar = Progress(mode, warmup + frames)
