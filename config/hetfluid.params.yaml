@@ -9,7 +9,7 @@
     device: "auto"  # auto | cpu | cuda:N (auto: first CUDA device, else cpu)
     frame_id: "world"  # frame of every output and of every accepted input pose
     publish.cloud_rate: 30.0  # ~/fluid/points rate in simulated time (0 = off; capped at the frame rate) [Hz]
-    publish.poses_rate: 60.0  # ~/bodies/poses, ~/bodies/markers, /tf, ~/bodies/odometry and ~/bodies/wrenches rate in simulated time (0 = off; capped at the frame rate) [Hz]
+    publish.poses_rate: 60.0  # ~/bodies/poses, ~/bodies/markers, /tf, ~/bodies/odometry, ~/bodies/wrenches and ~/probes/* rate in simulated time (0 = off; capped at the frame rate) [Hz]
     publish.status_rate: 2.0  # ~/status rate in wall time (request results are published at once) [Hz]
     publish.rigid_points: false  # also publish ~/rigid/points (rigid sphere centres) at the cloud rate
     publish.cloud_decimation: 1  # publish every N-th fluid particle

@@ -48,8 +48,8 @@ NODE_PARAMS = (
     ParamDef("frame_id", "world", "frame of every output and of every accepted input pose", read_only=True),
     ParamDef("publish.cloud_rate", 30.0, "~/fluid/points rate in simulated time (0 = off; capped at the frame rate)",
              "Hz", 0.0, 1000.0),
-    ParamDef("publish.poses_rate", 60.0, "~/bodies/poses, ~/bodies/markers, /tf, ~/bodies/odometry and "
-             "~/bodies/wrenches rate in simulated time (0 = off; capped at the frame rate)", "Hz", 0.0, 1000.0),
+    ParamDef("publish.poses_rate", 60.0, "~/bodies/poses, ~/bodies/markers, /tf, ~/bodies/odometry, "
+             "~/bodies/wrenches and ~/probes/* rate in simulated time (0 = off; capped at the frame rate)", "Hz", 0.0, 1000.0),
     ParamDef("publish.status_rate", 2.0, "~/status rate in wall time (request results are published at once)",
              "Hz", 0.01, 100.0),
     ParamDef("publish.rigid_points", False, "also publish ~/rigid/points (rigid sphere centres) at the cloud rate"),

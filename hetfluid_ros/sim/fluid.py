@@ -213,7 +213,6 @@ class FluidSolver:
         # the density of a particle alone (its own kernel only), with a margin for float rounding
         self.isolated_density = 1.001 * model.density_scale * model.particle_mass * SPIKY_FACTOR / model.h**3
         self.launches = LaunchCache(model.device)  # per-step launches, replayed (see .launches)
-        self.launches = LaunchCache(model.device)  # the per-step launches, replayed (see .launches)
         self.boundary = BoundarySet.from_model(model)  # World swaps it when static bodies change
         # delta-SPH (WCSPH): continuity density plus diffusion; else the kernel sum of the positions
         self.continuity = cfg.density_diffusion > 0.0 and cfg.pressure_solver == "wcsph"
