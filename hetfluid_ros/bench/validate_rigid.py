@@ -167,7 +167,8 @@ def _landing_spec(landing: str, v0: float, e: float, position=(0.0, 0.0, 0.0)):
 
 
 def body_bounce(device: str, landing: str, v0: float, e: float = 0.5) -> dict:
-    """A body of many spheres (``landing`` in BODY_LANDINGS) hits a floor plane at v0 [m/s], no gravity, no friction; the body's e = v_n after / v_n before of its contact
+    """A body of many spheres (``landing`` in BODY_LANDINGS) hits a floor plane at v0 [m/s], no
+    gravity, no friction; the body's e = v_n after / v_n before of its contact
     point (the centroid of the spheres that touched), taken when the last sphere leaves the floor.
     The boxes land with their face, edge or corner straight under the COM (no spin: e is also
     v_com after / v0); the teapot's COM is off its base's centre (spout, handle), so it spins off."""
@@ -303,7 +304,8 @@ def case_stack(device: str, quick: bool, duration: float | None = None) -> dict:
     return {"max_tilt_deg": tilt[0], "max_lateral_drift": drift[0], "duration": duration,
             "top_height": float(z.max()), "aligned_max_tilt_deg": held["max_tilt_deg"],
             "aligned_max_lateral_drift": held["max_lateral_drift"],
-            "aligned_mu0_max_tilt_deg": free["max_tilt_deg"], "aligned_mu0_max_lateral_drift": free["max_lateral_drift"],
+            "aligned_mu0_max_tilt_deg": free["max_tilt_deg"],
+            "aligned_mu0_max_lateral_drift": free["max_lateral_drift"],
             "aligned_duration": aligned_duration, "bound_tilt_deg": 2.0, "bound_aligned_mu0_min_drift": ALIGNED_SLIDE,
             "passed": passed}
 
@@ -338,7 +340,11 @@ def slide_on_incline(device: str, theta_deg: float, mu: float, duration: float) 
                             density=500.0))
     x0 = float(world.body_centers_of_mass()[0] @ down)
     ts, xs = [], []
-    _run(world, duration, every=lambda w: (ts.append(w.time), xs.append(float(w.body_centers_of_mass()[0] @ down) - x0)))
+    def record(w):
+        ts.append(w.time)
+        xs.append(float(w.body_centers_of_mass()[0] @ down) - x0)
+
+    _run(world, duration, every=record)
     ts, xs = np.array(ts), np.array(xs)
     late = ts > 0.1
     expected = G * (math.sin(theta) - mu * math.cos(theta))

@@ -453,7 +453,8 @@ def compute_sphere_contacts(
     body_stiffness: k per body [N/m]; body_mass, body_point_mass [kg] (module docstring);
     body_separating: 1 for a body spawned overlapping another (its body-body pairs get the
     separation cap); body_overlap_pairs: n per body (read only for capped pairs).
-    body_acc, body_alpha [1/s^2, 1/(m s^2)], body_inv_mass [1/kg], sphere_lever (sphere centre minus COM [m]): each body's response to its
+    body_acc, body_alpha [1/s^2, 1/(m s^2)], body_inv_mass [1/kg], sphere_lever (sphere centre minus
+    COM [m]): each body's response to its
     springs (:func:`spring_normal_sums`, :func:`..rigid.bodies.contact_modes`), which sizes the
     dashpots (:func:`damping_mass`).
     sphere_global: each sphere's index among all dynamic spheres, which keys its FRICTION_SLOTS
@@ -511,8 +512,8 @@ def compute_sphere_contacts(
                         -n, sphere_lever[j], body_acc[bj], body_alpha[bj])
                     fij = sticky_pair(d, dist, ri, rj, vi, wi, sv[j], sphere_w[j], m_eff, kij, eij, muij, max_sep,
                                       inv_dt, big_i * big_j / (big_i + big_j), impact_overlap, mode,
-                                      inv_mi + wp.float32(body_inv_mass[bj]), slot_key, slot_stamp, slot_stretch, slot_touch_k, base,
-                                      sphere_global[j], step)
+                                      inv_mi + wp.float32(body_inv_mass[bj]), slot_key, slot_stamp, slot_stretch,
+                                      slot_touch_k, base, sphere_global[j], step)
                 f += to_d(fij)
                 t += contact_torque(d, dist, ri, rj, fij)
     if has_static:

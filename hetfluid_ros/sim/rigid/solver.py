@@ -664,7 +664,8 @@ class RigidSolver:
                                  self.b_inv_mass, self.b_acc, self.b_alpha, self.s_lever, self.rigid_reach,
                                  cfg.max_separation_speed, 1.0 / dt, static_grid, self.static_x, self.static_r,
                                  has_static, self.static_reach, *self.solids, fgrid, fx, fv, dem_fluid,
-                                 0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, self.s_global, self.slot_key, self.slot_stamp,
+                                 0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, self.s_global, self.slot_key,
+                                 self.slot_stamp,
                                  self.slot_stretch, self.slot_touch_k, IMPACT_OVERLAP, self.contact_step,
                                  self.s_force, self.s_torque])
             self.contact_step += 1
