@@ -49,9 +49,9 @@ def test_incline_sticks_below_the_friction_angle_and_slides_at_the_coulomb_rate_
 
 
 def test_aligned_stack_is_held_by_friction_and_slides_without():
-    # two boxes sphere on sphere, the top one 2 mm off: friction 0.5 holds it, friction 0 lets it slide
-    held = vr.aligned_stack("cpu", 0.5, 0.3, boxes=2, offset=0.002)
-    free = vr.aligned_stack("cpu", 0.0, 0.3, boxes=2, offset=0.002)
+    # two 6 cm boxes sphere on sphere, the top one 2 mm off: friction 0.5 holds it, friction 0 lets it slide
+    held = vr.aligned_stack("cpu", 0.5, 0.3, boxes=2, offset=0.002, size=0.06)
+    free = vr.aligned_stack("cpu", 0.0, 0.3, boxes=2, offset=0.002, size=0.06)
     assert held["max_tilt_deg"] < 2.0 and held["max_lateral_drift"] < 2e-4
     assert free["max_lateral_drift"] > vr.ALIGNED_SLIDE  # the negative control slides
 

@@ -378,8 +378,9 @@ def case_incline(device: str, quick: bool) -> dict:
             "passed": max(stick) < STICK_BOUND and max(slide) < SLIDE_BOUND}
 
 
-def aligned_stack(device: str, mu: float, duration: float, boxes: int = 5, offset: float = 0.0005) -> dict:
-    """``boxes`` 0.1 m boxes stacked sphere on sphere (each lattice straight above the one below,
+def aligned_stack(device: str, mu: float, duration: float, boxes: int = 5, offset: float = 0.0005,
+                  size: float = 0.1) -> dict:
+    """``boxes`` boxes (edge ``size`` [m], a multiple of the 2 cm sphere pitch) stacked sphere on sphere (each lattice straight above the one below,
     not in its hollows), every other box ``offset`` [m] off the axis so that no sphere sits exactly
     on top of another (balanced only by friction), on a floor plane, friction mu: the largest tilt
     [deg] and lateral drift [m] over ``duration`` [s]."""
@@ -388,7 +389,7 @@ def aligned_stack(device: str, mu: float, duration: float, boxes: int = 5, offse
     world = _plane_world(device, [0.0, 0.0, 1.0], [1.0, 1.0])
     for k in range(boxes):
         off = offset * (k % 2)
-        world.add_body(BodySpec(f"box{k}", "box", (0.1, 0.1, 0.1), position=(off, off, 0.05 + 0.1 * k), friction=mu,
+        world.add_body(BodySpec(f"box{k}", "box", (size,) * 3, position=(off, off, size * (0.5 + k)), friction=mu,
                                 density=500.0))
     tilt, drift = [0.0], [0.0]
     x0 = world.body_poses()[1].copy()
