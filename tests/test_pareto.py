@@ -100,6 +100,6 @@ def test_budget_table_picks_the_cheapest_run_within_each_budget_and_its_gpu_twin
         run["wall_s_per_sim_s"] = run["cpu_s_per_sim_s"] / 10
     gpu = {"machine": {**MACHINE, "kind": "gpu"}, "cases": {"dam_break": gpu_case}}
     rows = pareto.budget_table(cpu, gpu, {"dam_break": (0.056, 0.04, 0.01)}).splitlines()[2:]
-    assert "cfl=0.8" in rows[0] and "| 20 (60) | 2 |" in rows[0]  # cheaper than a/12 at 0.05
-    assert "spacing=0.00811" in rows[1] and "| 90 (270) | 9 |" in rows[1]
+    assert "| dx=a/12, cfl=0.8 |" in rows[0] and "| 20 (60) | 2 |" in rows[0]  # cheaper than a/12 at 0.05
+    assert "| dx=a/18 |" in rows[1] and "| 90 (270) | 9 |" in rows[1]
     assert "no run within it" in rows[2]

@@ -160,12 +160,12 @@ def sweeps() -> dict:
     rst = {"quick": [28, 112], "default": [28, 56, 112, 224], "fine": [28, 56, 112, 224]}
     out = {
         "dam_break": Sweep(
-            "dam_break", run_dam_break, "front_rms_error_ko96", "surge-front RMS error vs Koshizuka & Oka 1996 [-]",
+            "dam_break", run_dam_break, "front_rms_error_ko96", "front RMS error vs Koshizuka & Oka 1996 [-]",
             {s: [(f"dx=a/{n}", {"spacing": a / n}) for n in v] for s, v in dam.items()},
             {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, 2 * a)),
         "hydrostatic": Sweep(
             "hydrostatic", run_hydrostatic, "pressure_error_mean",
-            "layer pressure error vs the exact column of its EOS, mean over layers [-]",
+            "mean layer pressure error vs exact column [-]",
             {s: [(f"dx={0.1 / n:.4g} m", {"spacing": 0.1 / n}) for n in v] for s, v in hyd.items()},
             {"quick": 0, "default": 1, "fine": 1}, fluid_factors(1.0, None),
             note="eos=mueller takes the Müller stiffness of validate.run_column"),
@@ -176,7 +176,7 @@ def sweeps() -> dict:
             [("coupling", "coupling=dem", {"coupling": "dem"})] + fluid_factors(1.0, 0.12)),
         "restitution": Sweep(
             "restitution", run_restitution, "restitution_error",
-            "restitution error vs e = 0.5 (sphere on floor, 1 m/s) [-]",
+            "restitution error vs e = 0.5 (ball, 1 m/s) [-]",
             {s: [(f"dt=t_c/{n}", {"steps_per_contact": n}) for n in v] for s, v in rst.items()},
             {"quick": 0, "default": 0, "fine": 0}, [],
             note="no fluid: CFL, EOS, integrator, viscosity, coupling and density diffusion do not apply"),
@@ -186,7 +186,7 @@ def sweeps() -> dict:
         fractions = {"quick": [10, 15], "default": [10, 12, 15, 20], "fine": [15, 30, 45, 60]}
         out["impact_pressure"] = Sweep(
             "impact_pressure", run_impact_pressure, "max_peak_error",
-            "first impact-peak pressure error vs Lobovsky 2014, worst of P1/P3/P4 [-]",
+            "first-peak error vs Lobovsky 2014, worst sensor [-]",
             {s: [(f"dx=H/{n}", {"spacing": impact.H / n}) for n in v] for s, v in fractions.items()},
             {"quick": 0, "default": 1, "fine": 1}, fluid_factors(0.5, impact.H))
     return out
@@ -438,7 +438,7 @@ def budget_table(cpu: dict, gpu: dict | None, budgets: dict) -> str:
             if best is None:
                 lines.append(f"| {name} | {budget:g} | no run within it | | | |")
                 continue
-            settings = ", ".join(f"{k}={v}" for k, v in best["overrides"].items())
+            settings = best["level"] if best["factor"] == "resolution" else f"{best['level']}, {best['label']}"
             gpu_cost = ""
             if gpu is not None:
                 twin = next((r for r in gpu["cases"].get(name, {}).get("runs", [])
@@ -463,8 +463,8 @@ def replot(paths: list[str], folder: str | None, budgets: dict = None) -> int:
 
 
 # error budgets of the README table: a loose and a tight one per case (fractions)
-BUDGETS = {"dam_break": (0.06, 0.04), "hydrostatic": (0.05, 0.02), "floating_box": (0.10, 0.03),
-           "restitution": (0.03, 1e-4), "impact_pressure": (0.25, 0.15)}
+BUDGETS = {"dam_break": (0.05, 0.04), "hydrostatic": (0.05, 0.03), "impact_pressure": (0.5, 0.25),
+           "floating_box": (0.10, 0.03), "restitution": (0.03, 1e-4)}
 
 
 def main_args(args, device: str) -> int:

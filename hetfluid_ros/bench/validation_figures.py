@@ -36,7 +36,7 @@ def dam_break_figure(result: dict, device: str) -> Figure:
 def column_height_figure(result: dict, device: str) -> Figure:
     height = np.array(result["column_height"])
     fig = Figure(f"dam_break: residual column height at the back wall, dx = a/{DAM_A / result['spacing']:.0f} "
-                 f"({result['particles']} particles), device {device}\nRMS error against Martin & Moyce 1952 "
+                 f"({result['particles']} particles)\ndevice {device}, RMS error against Martin & Moyce 1952 "
                  f"{result.get('column_height_rms_error_mm52', float('nan')):.3f}",
                  "tau = t sqrt(g / a) [-]", "H = column height / (2 a) [-]")
     fig.line(height[:, 0], height[:, 1], "simulation (hetfluid_ros, this run)", color="tab:blue")
@@ -46,7 +46,7 @@ def column_height_figure(result: dict, device: str) -> Figure:
 
 
 def impact_figure(result: dict, device: str) -> Figure:
-    from .validate_impact import H, load_pressure_data
+    from .validate_impact import SENSORS, H, load_pressure_data
 
     series = result["series"]
     t = np.array(series["t_star"])
@@ -58,7 +58,7 @@ def impact_figure(result: dict, device: str) -> Figure:
                  "t* = t sqrt(g / H) [-]", "p* = p / (rho0 g H) [-]")
     colors = {"P1": "tab:blue", "P3": "tab:red", "P4": "tab:green"}
     experiment = load_pressure_data()
-    for name in (k for k in series if k != "t_star"):
+    for name in (k for k in series if k in SENSORS):  # the pressure probes (the series also holds height gauges)
         fig.line(t, series[name], f"simulation {name} (hetfluid_ros, this run)", color=colors.get(name))
         if name in experiment:
             e = experiment[name]
