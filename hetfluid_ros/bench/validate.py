@@ -103,8 +103,9 @@ def hydrostatic_figures(world: World, tank: dict) -> dict:
     weight = world.state.count * m.particle_mass * float(np.linalg.norm(m.config.gravity))
     on_floor = tank.get("floor_force", None)
     on_floor = floor_force(world, tank) if on_floor is None else on_floor
-    out.update(particles=int(world.state.count), floor_force_error=float(abs(on_floor - weight) / weight),
-               floor_force_N=float(on_floor), weight_N=float(weight))
+    out.update(particles=int(world.state.count), spacing=float(m.config.spacing),
+               floor_force_error=float(abs(on_floor - weight) / weight), floor_force_N=float(on_floor),
+               weight_N=float(weight))
     return out
 
 

@@ -71,8 +71,8 @@ def hydrostatic_figure(result: dict, device: str) -> Figure:
     prof = np.array(result["pressure_profile"], float)
     spacing = result.get("spacing")
     resolution = f"dx = {spacing * 1000:.2f} mm, " if spacing else ""
-    fig = Figure(f"hydrostatic (Tait EOS): layer-mean pressure, {resolution}{result['particles']} particles, "
-                 f"device {device}\n0.1 x 0.1 x 0.2 m column at rest", "depth below the free surface d [m]",
+    fig = Figure(f"hydrostatic (Tait EOS): layer-mean pressure, {resolution}{result['particles']} particles\n"
+                 f"0.1 x 0.1 x 0.2 m column at rest, device {device}", "depth below the free surface d [m]",
                  "pressure p [Pa]")
     fig.markers(prof[:, 0], prof[:, 1], "simulation: layer means of interior particles (hetfluid_ros, this run)",
                 color="tab:blue")
