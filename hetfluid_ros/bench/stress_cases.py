@@ -652,7 +652,9 @@ def case_degenerate_mesh(s: Settings) -> dict:
 # coarser spacings that divide the scenes' fluid blocks and tanks (a block that does not fit the lattice
 # overfills by up to half a spacing and starts with a pressure blast); the others have no fluid
 QUICK_SPACING = {"hydrostatic": 0.02, "dam_break": DAM_A / 12, "demo": 0.05, "floating_box": 0.04,
-                 "teapot_rain": 0.04, "momentum": 0.04}
+                 "teapot_rain": 0.04, "momentum": 0.04, "impact_pressure": 0.02}
+# the impact scene samples its probes every millisecond; the rest case needs no probes
+QUICK_FRAME_DT = {"impact_pressure": 1 / 60}
 # [s] where 1 s is slow on 2 cores: 200 teapots (1 s takes 1.5 min), stiff DEM stacks and collisions
 QUICK_DURATION = {"teapot_rain": 0.3, "stack": 0.5, "momentum": 0.5}
 
@@ -660,5 +662,7 @@ QUICK_DURATION = {"teapot_rain": 0.3, "stack": 0.5, "momentum": 0.5}
 def case_builtin_rest(s: Settings, name: str) -> dict:
     """A built-in scene with every default, for 10 s (quick: 1 s, coarser fluid)."""
     overrides = {"spacing": QUICK_SPACING[name]} if s.quick and name in QUICK_SPACING else {}
+    if s.quick and name in QUICK_FRAME_DT:
+        overrides["frame_dt"] = QUICK_FRAME_DT[name]
     world = scene_world(name, s, **overrides)
     return Probe(world, s).run(QUICK_DURATION.get(name, 1.0) if s.quick else 10.0).figures()
