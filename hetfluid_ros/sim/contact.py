@@ -307,6 +307,29 @@ def sticky_pair(d: wp.vec3, dist: float, ri: float, rj: float, vi: wp.vec3, wi: 
     return f
 
 
+@wp.func
+def add_fluid_contacts(f: wp.vec3d, t: wp.vec3d, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float,
+                       ei: float, fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3),
+                       fluid_v: wp.array(dtype=wp.vec3), fluid_radius: float, fluid_mass: float,
+                       fluid_omega2: float, max_sep: float, inv_dt: float):
+    """'dem' coupling: force [N] and torque about the sphere centre [N m] of the fluid particles
+    touching sphere (xi, ri), added pair by pair to (f, t) (one summation order, so the contact
+    kernel and the wrench measurement of rigid/hydro.py agree to the bit)."""
+    zero = wp.vec3(0.0)
+    qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
+    j = int(0)
+    while wp.hash_grid_query_next(qf, j):
+        d = xi - fluid_x[j]
+        dist = wp.length(d)
+        if dist < ri + fluid_radius and dist > 0.0:
+            m_eff = mi * fluid_mass / (mi + fluid_mass)
+            fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
+                                 m_eff * fluid_omega2, ei, 0.0, m_eff, max_sep, inv_dt)
+            f += to_d(fij)
+            t += contact_torque(d, dist, ri, fluid_radius, fij)
+    return f, t
+
+
 @wp.kernel
 def spring_normal_sums(
         rigid_grid: wp.uint64, sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3),
@@ -539,15 +562,7 @@ def compute_sphere_contacts(
             f += to_d(fij)
             t += contact_torque(d, dist, ri, rj, fij)
     if has_fluid:
-        qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
-        while wp.hash_grid_query_next(qf, j):
-            d = xi - fluid_x[j]
-            dist = wp.length(d)
-            if dist < ri + fluid_radius and dist > 0.0:
-                m_eff = mi * fluid_mass / (mi + fluid_mass)
-                fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
-                                     m_eff * fluid_omega2, ei, 0.0, m_eff, max_sep, inv_dt)
-                f += to_d(fij)
-                t += contact_torque(d, dist, ri, fluid_radius, fij)
+        f, t = add_fluid_contacts(f, t, xi, vi, wi, ri, mi, ei, fluid_grid, fluid_x, fluid_v, fluid_radius,
+                                  fluid_mass, fluid_omega2, max_sep, inv_dt)
     force_out[s] = f
     torque_out[s] = t

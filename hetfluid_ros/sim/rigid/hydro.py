@@ -6,8 +6,8 @@ accumulators, so no trajectory changes by a bit.
 
 - ``boundary`` coupling: the fluid force on each body sample (``compute_sample_forces``) with the
   sample's lever arm from the body's COM.
-- ``dem`` coupling: the fluid part of each sphere's contact force, the same ``dem_pair_force``
-  terms as :func:`..contact.compute_sphere_contacts`, plus their contact torque.
+- ``dem`` coupling: the fluid part of each sphere's contact force and its torque, from the
+  same :func:`..contact.add_fluid_contacts` as :func:`..contact.compute_sphere_contacts`.
 
 Per frame the World reports the mean over the frame: the impulse sum(F dt) over every substep
 divided by the frame time [N, N m], world axes. Bodies that touch no fluid (free, asleep, static)
@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..contact import contact_torque, dem_pair_force, to_d
+from ..contact import add_fluid_contacts
 from .bodies import cross_d
 
 
@@ -31,7 +31,7 @@ def sphere_fluid_forces(sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3)
                         fluid_radius: float, fluid_mass: float, fluid_omega2: float, max_sep: float, inv_dt: float,
                         force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
     """'dem' coupling: the fluid's force [N] and torque about the sphere centre [N m] on each sphere
-    (the fluid loop of compute_sphere_contacts, term for term)."""
+    (the same add_fluid_contacts as compute_sphere_contacts)."""
     s = wp.tid()
     b = sphere_body[s]
     xi = sx[s]
@@ -40,20 +40,8 @@ def sphere_fluid_forces(sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3)
     ri = body_radius[b]
     mi = body_sphere_mass[b]
     ei = body_restitution[b]
-    zero = wp.vec3(0.0)
-    f = wp.vec3d(wp.float64(0.0))
-    t = wp.vec3d(wp.float64(0.0))
-    qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
-    j = int(0)
-    while wp.hash_grid_query_next(qf, j):
-        d = xi - fluid_x[j]
-        dist = wp.length(d)
-        if dist < ri + fluid_radius and dist > 0.0:
-            m_eff = mi * fluid_mass / (mi + fluid_mass)
-            fij = dem_pair_force(d, dist, ri, fluid_radius, vi, wi, fluid_v[j], zero, m_eff,
-                                 m_eff * fluid_omega2, ei, 0.0, m_eff, max_sep, inv_dt)
-            f += to_d(fij)
-            t += contact_torque(d, dist, ri, fluid_radius, fij)
+    f, t = add_fluid_contacts(wp.vec3d(wp.float64(0.0)), wp.vec3d(wp.float64(0.0)), xi, vi, wi, ri, mi, ei,
+                              fluid_grid, fluid_x, fluid_v, fluid_radius, fluid_mass, fluid_omega2, max_sep, inv_dt)
     force_out[s] = f
     torque_out[s] = t
 
