@@ -285,29 +285,36 @@ def case_stack(device: str, quick: bool, duration: float | None = None) -> dict:
     duration = duration or (3.0 if quick else 10.0)
     scene = load_scene("stack", {"sleep_time": 0.0})
     world = World(scene.finalize(device))
-    tilt = [0.0]
-    drift = [0.0]
-    x0 = world.body_poses()[1].copy()
-
-    def measure(w):
-        _, pos, quat = w.body_poses()
-        r = quat_to_matrix_np(quat)
-        tilt[0] = max(tilt[0], float(np.degrees(np.arccos(np.clip(np.abs(r[:, 2, 2]), 0, 1))).max()))
-        drift[0] = max(drift[0], float(np.linalg.norm(pos[:, :2] - x0[:, :2], axis=1).max()))
-
-    _run(world, duration, every=measure)
+    tilt, drift = run_measuring_tilt_and_drift(world, duration)
     z = world.body_poses()[1][:, 2]
     aligned_duration = 1.0 if quick else duration
     held = aligned_stack(device, 0.5, aligned_duration)
     free = aligned_stack(device, 0.0, aligned_duration)
-    passed = tilt[0] < 2.0 and held["max_tilt_deg"] < 2.0 and free["max_lateral_drift"] > ALIGNED_SLIDE
-    return {"max_tilt_deg": tilt[0], "max_lateral_drift": drift[0], "duration": duration,
+    passed = tilt < 2.0 and held["max_tilt_deg"] < 2.0 and free["max_lateral_drift"] > ALIGNED_SLIDE
+    return {"max_tilt_deg": tilt, "max_lateral_drift": drift, "duration": duration,
             "top_height": float(z.max()), "aligned_max_tilt_deg": held["max_tilt_deg"],
             "aligned_max_lateral_drift": held["max_lateral_drift"],
             "aligned_mu0_max_tilt_deg": free["max_tilt_deg"],
             "aligned_mu0_max_lateral_drift": free["max_lateral_drift"],
             "aligned_duration": aligned_duration, "bound_tilt_deg": 2.0, "bound_aligned_mu0_min_drift": ALIGNED_SLIDE,
             "passed": passed}
+
+
+def run_measuring_tilt_and_drift(world: World, duration: float) -> tuple[float, float]:
+    """Run ``duration`` [s]; the largest tilt of any body's z axis from vertical [deg] and the largest
+    horizontal drift of any body from where it started [m], over every frame."""
+    tilt = drift = 0.0
+    x0 = world.body_poses()[1].copy()
+
+    def measure(w):
+        nonlocal tilt, drift
+        _, pos, quat = w.body_poses()
+        r = quat_to_matrix_np(quat)
+        tilt = max(tilt, float(np.degrees(np.arccos(np.clip(np.abs(r[:, 2, 2]), 0, 1))).max()))
+        drift = max(drift, float(np.linalg.norm(pos[:, :2] - x0[:, :2], axis=1).max()))
+
+    _run(world, duration, every=measure)
+    return tilt, drift
 
 
 ALIGNED_SLIDE = 0.002  # [m] the frictionless aligned stack must slide at least this far (negative control)
@@ -391,17 +398,8 @@ def aligned_stack(device: str, mu: float, duration: float, boxes: int = 5, offse
         off = offset * (k % 2)
         world.add_body(BodySpec(f"box{k}", "box", (size,) * 3, position=(off, off, size * (0.5 + k)), friction=mu,
                                 density=500.0))
-    tilt, drift = [0.0], [0.0]
-    x0 = world.body_poses()[1].copy()
-
-    def measure(w):
-        _, pos, quat = w.body_poses()
-        r = quat_to_matrix_np(quat)
-        tilt[0] = max(tilt[0], float(np.degrees(np.arccos(np.clip(np.abs(r[:, 2, 2]), 0, 1))).max()))
-        drift[0] = max(drift[0], float(np.linalg.norm(pos[:, :2] - x0[:, :2], axis=1).max()))
-
-    _run(world, duration, every=measure)
-    return {"mu": mu, "max_tilt_deg": tilt[0], "max_lateral_drift": drift[0],
+    tilt, drift = run_measuring_tilt_and_drift(world, duration)
+    return {"mu": mu, "max_tilt_deg": tilt, "max_lateral_drift": drift,
             "top_height": float(world.body_poses()[1][:, 2].max())}
 
 
