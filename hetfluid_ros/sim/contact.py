@@ -313,8 +313,7 @@ def add_fluid_contacts(f: wp.vec3d, t: wp.vec3d, xi: wp.vec3, vi: wp.vec3, wi: w
                        fluid_v: wp.array(dtype=wp.vec3), fluid_radius: float, fluid_mass: float,
                        fluid_omega2: float, max_sep: float, inv_dt: float):
     """'dem' coupling: force [N] and torque about the sphere centre [N m] of the fluid particles
-    touching sphere (xi, ri), added pair by pair to (f, t) (one summation order, so the contact
-    kernel and the wrench measurement of rigid/hydro.py agree to the bit)."""
+    touching sphere (xi, ri), added pair by pair to (f, t)."""
     zero = wp.vec3(0.0)
     qf = wp.hash_grid_query(fluid_grid, xi, ri + fluid_radius)
     j = int(0)
@@ -469,9 +468,10 @@ def compute_sphere_contacts(
         has_fluid: int, fluid_radius: float, fluid_mass: float, fluid_omega2: float,
         sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int), slot_stamp: wp.array(dtype=int),
         slot_stretch: wp.array(dtype=wp.vec3), slot_touch_k: wp.array(dtype=float), impact_overlap: float,
-        step: int,
+        step: int, fluid_force_out: wp.array(dtype=wp.vec3d), fluid_torque_out: wp.array(dtype=wp.vec3d),
         force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
-    """Contact force [N] and torque about the sphere centre [N m] on each active sphere.
+    """Contact force [N] and torque about the sphere centre [N m] on each active sphere; with
+    ``has_fluid`` ('dem' coupling) also the fluid particles' part of them (fluid_*_out).
 
     body_stiffness: k per body [N/m]; body_mass, body_point_mass [kg] (module docstring);
     body_separating: 1 for a body spawned overlapping another (its body-body pairs get the
@@ -562,7 +562,11 @@ def compute_sphere_contacts(
             f += to_d(fij)
             t += contact_torque(d, dist, ri, rj, fij)
     if has_fluid:
+        f_solid = f
+        t_solid = t
         f, t = add_fluid_contacts(f, t, xi, vi, wi, ri, mi, ei, fluid_grid, fluid_x, fluid_v, fluid_radius,
                                   fluid_mass, fluid_omega2, max_sep, inv_dt)
+        fluid_force_out[s] = f - f_solid  # the fluid's part, for the wrench measurement (rigid/hydro.py)
+        fluid_torque_out[s] = t - t_solid
     force_out[s] = f
     torque_out[s] = t

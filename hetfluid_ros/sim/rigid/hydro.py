@@ -1,13 +1,12 @@
 """The hydrodynamic wrench on each body: the fluid's force and torque (about the centre of mass).
 
 A measurement, not part of the dynamics: the kernels here only read the coupling forces the step
-already computed (or recompute the same float32 pair forces), and sum them into separate
-accumulators, so no trajectory changes by a bit.
+already computed and sum them into separate accumulators, so no trajectory changes by a bit.
 
 - ``boundary`` coupling: the fluid force on each body sample (``compute_sample_forces``) with the
   sample's lever arm from the body's COM.
-- ``dem`` coupling: the fluid part of each sphere's contact force and its torque, from the
-  same :func:`..contact.add_fluid_contacts` as :func:`..contact.compute_sphere_contacts`.
+- ``dem`` coupling: the fluid part of each sphere's contact force and its torque, which
+  :func:`..contact.compute_sphere_contacts` writes beside the sphere's total.
 
 Per frame the World reports the mean over the frame: the impulse sum(F dt) over every substep
 divided by the frame time [N, N m], world axes. Bodies that touch no fluid (free, asleep, static)
@@ -19,31 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..contact import add_fluid_contacts
 from .bodies import cross_d
-
-
-@wp.kernel
-def sphere_fluid_forces(sx: wp.array(dtype=wp.vec3), sv: wp.array(dtype=wp.vec3), sphere_body: wp.array(dtype=int),
-                        sphere_w: wp.array(dtype=wp.vec3), body_radius: wp.array(dtype=float),
-                        body_sphere_mass: wp.array(dtype=float), body_restitution: wp.array(dtype=float),
-                        fluid_grid: wp.uint64, fluid_x: wp.array(dtype=wp.vec3), fluid_v: wp.array(dtype=wp.vec3),
-                        fluid_radius: float, fluid_mass: float, fluid_omega2: float, max_sep: float, inv_dt: float,
-                        force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
-    """'dem' coupling: the fluid's force [N] and torque about the sphere centre [N m] on each sphere
-    (the same add_fluid_contacts as compute_sphere_contacts)."""
-    s = wp.tid()
-    b = sphere_body[s]
-    xi = sx[s]
-    vi = sv[s]
-    wi = sphere_w[s]
-    ri = body_radius[b]
-    mi = body_sphere_mass[b]
-    ei = body_restitution[b]
-    f, t = add_fluid_contacts(wp.vec3d(wp.float64(0.0)), wp.vec3d(wp.float64(0.0)), xi, vi, wi, ri, mi, ei,
-                              fluid_grid, fluid_x, fluid_v, fluid_radius, fluid_mass, fluid_omega2, max_sep, inv_dt)
-    force_out[s] = f
-    torque_out[s] = t
 
 
 @wp.kernel
@@ -110,18 +85,11 @@ class HydroWrench:
             rigid.b_sample_start, rigid.b_sample_count, rigid.p_force, rigid.p_force, 0, rigid.p_lever,
             rigid._d(dt), self._dev_f, self._dev_t])
 
-    def add_spheres(self, rigid, fluid, state, dt: float) -> None:
-        """'dem' coupling: the fluid part of this substep's sphere forces."""
-        S = rigid.sphere_total
-        f = rigid.buffers.get("hydro_sphere_f", S, wp.vec3d)
-        t = rigid.buffers.get("hydro_sphere_t", S, wp.vec3d)
-        cfg = rigid.config
-        rigid.launches.launch("hydro_sphere_forces", sphere_fluid_forces, S, [
-            rigid.sx, rigid.sv, rigid.s_body, rigid.sw, rigid.b_radius, rigid.b_sphere_mass, rigid.b_restitution,
-            fluid.fluid_hash.id, state.x, state.v, 0.5 * cfg.spacing, rigid.model.particle_mass,
-            rigid.fluid_omega2, cfg.max_separation_speed, 1.0 / dt, f, t])
+    def add_spheres(self, rigid, dt: float) -> None:
+        """'dem' coupling: the fluid part of this substep's sphere forces (rigid.s_fluid_force/_torque)."""
         rigid.launches.launch("hydro_spheres", accumulate_wrench, rigid.body_count, [
-            rigid.b_sphere_start, rigid.b_sphere_count, f, t, 1, rigid.s_lever, rigid._d(dt), self._dev_f, self._dev_t])
+            rigid.b_sphere_start, rigid.b_sphere_count, rigid.s_fluid_force, rigid.s_fluid_torque, 1, rigid.s_lever,
+            rigid._d(dt), self._dev_f, self._dev_t])
 
     def end_window(self, buffers, active: np.ndarray, window_s: float) -> None:
         """Add the window's totals to the active bodies' frame totals (on the device)."""

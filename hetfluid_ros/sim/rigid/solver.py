@@ -647,6 +647,9 @@ class RigidSolver:
             if self.any_separating:
                 self._count_overlaps()
             static_grid = self.static_hash.id if has_static else self.rigid_hash.id
+            # the fluid's part of each sphere's force ('dem'), for the wrench measurement (.hydro)
+            self.s_fluid_force = self.buffers.get("hydro_sphere_f", self.sphere_total, wp.vec3d)
+            self.s_fluid_torque = self.buffers.get("hydro_sphere_t", self.sphere_total, wp.vec3d)
             self.launches.launch("spring_normal_sums", spring_normal_sums, self.sphere_total, [self.rigid_hash.id,
                                  self.sx, self.sv, self.s_body, self.sw, self.b_radius, self.b_stiffness,
                                  self.b_mass, self.b_separating, self.rigid_reach, static_grid, self.static_x,
@@ -667,10 +670,10 @@ class RigidSolver:
                                  0.5 * cfg.spacing, m.particle_mass, self.fluid_omega2, self.s_global, self.slot_key,
                                  self.slot_stamp,
                                  self.slot_stretch, self.slot_touch_k, IMPACT_OVERLAP, self.contact_step,
-                                 self.s_force, self.s_torque])
+                                 self.s_fluid_force, self.s_fluid_torque, self.s_force, self.s_torque])
             self.contact_step += 1
             if dem_fluid:
-                self.hydro.add_spheres(self, fluid, state, dt)
+                self.hydro.add_spheres(self, dt)
         if self.sample_total and self._sample_forces_due:  # the fluid's push: once per fluid step, then held
             self._sample_forces_due = False
             if has_fluid:
