@@ -75,6 +75,23 @@ def akinci_psi(table: SpatialHash, positions: wp.array, rest_density: float, h: 
     return psi
 
 
+@wp.func
+def fluid_force_on_sample(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                          rho: wp.array(dtype=float), p: wp.array(dtype=float), xb: wp.vec3, psi_b: float,
+                          friction_b: float, mass: float, mu: float, h: float, grad_correction: float,
+                          contact_range: float, contact_k: float, contact_c: float):
+    """Force [N] a static boundary sample at xb receives from the fluid: exactly minus what the
+    fluid gets from it."""
+    f = wp.vec3(0.0)
+    q = wp.hash_grid_query(fluid_grid, xb, h)
+    i = int(0)
+    while wp.hash_grid_query_next(q, i):
+        r = x[i] - xb
+        f -= boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i], psi_b, friction_b, mass, mu, h,
+                                 grad_correction, contact_range, contact_k, contact_c)
+    return f
+
+
 @wp.kernel
 def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                             rho: wp.array(dtype=float), p: wp.array(dtype=float),
@@ -82,17 +99,10 @@ def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v
                             friction: wp.array(dtype=float), mass: float, mu: float, h: float,
                             grad_correction: float, contact_range: float, contact_k: float, contact_c: float,
                             force: wp.array(dtype=wp.vec3)):
-    """Force each boundary sample receives from the fluid: exactly minus what the fluid gets from it."""
+    """Force each boundary sample receives from the fluid (:func:`fluid_force_on_sample`)."""
     b = wp.tid()
-    xb_ = xb[b]
-    f = wp.vec3(0.0)
-    q = wp.hash_grid_query(fluid_grid, xb_, h)
-    i = int(0)
-    while wp.hash_grid_query_next(q, i):
-        r = x[i] - xb_
-        f -= boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i], psi[b], friction[b], mass, mu, h,
-                                 grad_correction, contact_range, contact_k, contact_c)
-    force[b] = f
+    force[b] = fluid_force_on_sample(fluid_grid, x, v, rho, p, xb[b], psi[b], friction[b], mass, mu, h,
+                                     grad_correction, contact_range, contact_k, contact_c)
 
 
 WALL_MARGIN = 0.25  # [spacings] fluid never comes closer than this to a wall face (rest: 0.5)

@@ -27,7 +27,7 @@ import numpy as np
 import warp as wp
 
 from .hashing import SpatialHash
-from .boundary import boundary_pair_force
+from .boundary import fluid_force_on_sample
 from .kernels import poly6
 
 LEVELS_PER_SPACING = 4  # gauge levels per particle spacing
@@ -56,14 +56,8 @@ def probe_wall_loads(grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dt
     """Load [N] of the fluid on each probe sample into its wall (along -normal)."""
     k = wp.tid()
     b = samples[k]
-    xs = xb[b]
-    f = wp.vec3(0.0)
-    q = wp.hash_grid_query(grid, xs, h)
-    i = int(0)
-    while wp.hash_grid_query_next(q, i):
-        r = x[i] - xs
-        f -= boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i], psi[b], friction[b], mass, mu, h,
-                                 grad_correction, contact_range, contact_k, contact_c)
+    f = fluid_force_on_sample(grid, x, v, rho, p, xb[b], psi[b], friction[b], mass, mu, h, grad_correction,
+                              contact_range, contact_k, contact_c)
     out[k] = -wp.dot(f, normals[k])
 
 
