@@ -256,14 +256,21 @@ STATIC_KEYS = {
 }
 
 
-def _static_item(item, where, source, base):
+def _tagged_item(item, kinds: dict, where, source):
+    """``{kind: {key: value, ...}}`` with exactly one kind of ``kinds`` and only its keys:
+    (kind, spec, where of the spec)."""
     item = _mapping(item, where, source)
-    if len(item) != 1 or next(iter(item)) not in STATIC_KEYS:
-        raise SceneError(f"{source}: {where}: must be exactly one of {', '.join(STATIC_KEYS)}")
+    if len(item) != 1 or next(iter(item)) not in kinds:
+        raise SceneError(f"{source}: {where}: must be exactly one of {', '.join(kinds)}")
     kind, spec = next(iter(item.items()))
     where = f"{where}.{kind}"
     spec = _mapping(spec, where, source)
-    _only(spec, STATIC_KEYS[kind], where, source)
+    _only(spec, kinds[kind], where, source)
+    return kind, spec, where
+
+
+def _static_item(item, where, source, base):
+    kind, spec, where = _tagged_item(item, STATIC_KEYS, where, source)
     friction = spec.get("friction", 1.0)
     if kind == "tank" and isinstance(friction, dict):  # per face
         _only(friction, TANK_FACES, f"{where}.friction", source)
@@ -298,13 +305,7 @@ PROBE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")  # a ROS topic token: the node
 
 
 def _probe_item(item, where, source):
-    item = _mapping(item, where, source)
-    if len(item) != 1 or next(iter(item)) not in PROBE_KEYS:
-        raise SceneError(f"{source}: {where}: must be exactly one of {', '.join(PROBE_KEYS)}")
-    kind, spec = next(iter(item.items()))
-    where = f"{where}.{kind}"
-    spec = _mapping(spec, where, source)
-    _only(spec, PROBE_KEYS[kind], where, source)
+    kind, spec, where = _tagged_item(item, PROBE_KEYS, where, source)
     name = _required(spec, "name", where, source)
     if not isinstance(name, str) or not PROBE_NAME.fullmatch(name):
         raise SceneError(f"{source}: {where}.name: expected letters, digits and '_', starting with a letter "
