@@ -16,10 +16,10 @@ from ..sim.model import ModelBuilder
 from ..sim.world import World
 
 
-def build_block(particles: int, device: str, spacing: float = 0.01):
+def build_block(particles: int, device: str, spacing: float = 0.01, graph_capture: str = "on"):
     """A resting-then-collapsing fluid block (2:1:1) in a tank twice its length: ~``particles``."""
     side = spacing * (particles / 2.0) ** (1.0 / 3.0)
-    cfg = SolverConfig(spacing=spacing, viscosity=0.5)
+    cfg = SolverConfig(spacing=spacing, viscosity=0.5, graph_capture=graph_capture)
     b = ModelBuilder(cfg)
     b.add_fluid_box((0, 0, 0), (2 * side, side, side))
     b.add_tank((0, 0, 0), (4 * side, side, 2 * side), name="tank")
@@ -39,8 +39,9 @@ def _timed_frames(step, frames: int | None, min_wall: float, device: str) -> tup
     return done, time.perf_counter() - t0
 
 
-def measure_ours(particles: int, device: str, frames: int | None, min_wall: float = 0.5) -> dict:
-    model = build_block(particles, device)
+def measure_ours(particles: int, device: str, frames: int | None, min_wall: float = 0.5,
+                 graph_capture: str = "on") -> dict:
+    model = build_block(particles, device, graph_capture=graph_capture)
     world = World(model)
     world.step_frame()  # compiles kernels, sizes the hash grid
     steps0 = world.substeps_total

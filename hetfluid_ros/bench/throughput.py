@@ -6,7 +6,8 @@ Per N: our solver on a collapsing block in a tank (``perf.build_block``: dx 1 cm
 samples included in the work but not in N) and example_sph rescaled to the same N, each after a
 compiling warm-up frame, timed over whole frames until ``min_wall`` seconds have passed;
 particle-steps/s, steps/s and the per-step latency (wall / steps: launch-bound at small N).
-Our steps are launched one by one (no CUDA graph).
+Our steps run as replays of a captured graph (``graph_capture``, sim/step_graph.py); up to
+``DIRECT_MAX`` particles the same run with every kernel launched from Python is timed beside it.
 """
 
 from __future__ import annotations
@@ -21,12 +22,15 @@ from .perf import measure_ours, measure_warp_example
 from .report import write_result
 
 DEFAULT_COUNTS = (10_000, 30_000, 100_000, 300_000, 1_000_000, 2_000_000, 4_000_000)
+DIRECT_MAX = 100_000  # above this the launches are hidden behind the kernels: graphs change little
 
 
 def run(device: str, counts=DEFAULT_COUNTS, min_wall: float = 0.5, example: bool = True, progress=print) -> dict:
     rows = []
     for n in counts:
         row = {"requested_particles": int(n), "ours": measure_ours(int(n), device, None, min_wall)}
+        if n <= DIRECT_MAX:
+            row["ours_direct"] = measure_ours(int(n), device, None, min_wall, graph_capture="off")
         if example:
             row["warp_example_sph"] = measure_warp_example(int(n), device, None, min_wall)
             row["ratio_vs_example"] = row["ours"]["particle_steps_per_s"] / row["warp_example_sph"][
@@ -34,7 +38,9 @@ def run(device: str, counts=DEFAULT_COUNTS, min_wall: float = 0.5, example: bool
         rows.append(row)
         ours = row["ours"]
         progress(f"N={ours['fluid_particles']:>9,d}: {ours['particle_steps_per_s']:.3g} particle-steps/s, "
-                 f"{ours['step_latency_ms']:.3f} ms/step" + (f", {row['ratio_vs_example']:.2f}x example_sph"
+                 f"{ours['step_latency_ms']:.3f} ms/step"
+                 + (f" ({row['ours_direct']['step_latency_ms']:.3f} direct)" if "ours_direct" in row else "")
+                 + (f", {row['ratio_vs_example']:.2f}x example_sph"
                                                               if example else ""))
     return {"suite": "throughput", "device": str(wp.get_device(device)), "device_name": wp.get_device(device).name,
             "min_wall_s": min_wall, "rows": rows}
@@ -42,11 +48,12 @@ def run(device: str, counts=DEFAULT_COUNTS, min_wall: float = 0.5, example: bool
 
 def markdown(result: dict) -> str:
     lines = [f"Fluid-only throughput on {result['device_name']}", "",
-             "| N (ours) | particle-steps/s | ms/step | N (example_sph) | particle-steps/s | ms/step | ratio |",
-             "|---|---|---|---|---|---|---|"]
+             "| N (ours) | particle-steps/s | ms/step | ms/step, no graph | N (example_sph) | particle-steps/s | "
+             "ms/step | ratio |", "|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
-        o, e = r["ours"], r.get("warp_example_sph")
-        lines.append(f"| {o['fluid_particles']:,} | {o['particle_steps_per_s']:.3g} | {o['step_latency_ms']:.3f} | "
+        o, e, d = r["ours"], r.get("warp_example_sph"), r.get("ours_direct")
+        direct = f"{d['step_latency_ms']:.3f}" if d else "-"
+        lines.append(f"| {o['fluid_particles']:,} | {o['particle_steps_per_s']:.3g} | {o['step_latency_ms']:.3f} | {direct} | "
                      + (f"{e['fluid_particles']:,} | {e['particle_steps_per_s']:.3g} | {e['step_latency_ms']:.3f} | "
                         f"{r['ratio_vs_example']:.2f} |" if e else "- | - | - | - |"))
     return "\n".join(lines) + "\n"

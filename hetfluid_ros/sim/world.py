@@ -21,6 +21,7 @@ from .rigid.bodies import quat_to_matrix_np, rotate_np
 from .rigid.solver import RigidSolver
 from .rigid.spec import BodySpec
 from .state import State
+from .step_graph import run_steps
 
 
 class SimulationDiverged(RuntimeError):
@@ -319,6 +320,9 @@ class World:
     def _run_steps(self, fluid_steps: int, dt: float, rigid_steps: int, check: bool) -> int:
         """Run fluid steps of dt, each with ``rigid_steps`` contact substeps of dt / rigid_steps;
         with ``check``, stop early once a particle diverged. Returns how many substeps ran."""
+        if not check and self._graphs_apply():
+            run_steps(lambda: self._fluid_step(dt, rigid_steps), fluid_steps, self.model.device)
+            return fluid_steps * rigid_steps
         checked = 0
         for k in range(fluid_steps):
             self._fluid_step(dt, rigid_steps)
@@ -328,6 +332,12 @@ class World:
                 if self.solver.bad_count.numpy()[0]:
                     return done
         return fluid_steps * rigid_steps
+
+    def _graphs_apply(self) -> bool:
+        """Captured steps cover the fluid alone under WCSPH: DFSPH's Jacobi loops read their residual
+        on the host, and bodies change their active set every broad-phase window."""
+        return (self.model.config.graph_capture == "on" and self.state.count > 0 and self.rigid.arrays.n == 0
+                and not isinstance(self.solver, DFSPHSolver))
 
     def _fluid_step(self, dt: float, rigid_steps: int) -> None:
         """One fluid pass of dt; the rigid and contact kernels sub-cycle ``rigid_steps`` times in it."""
