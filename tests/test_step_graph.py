@@ -39,3 +39,22 @@ def test_dfsph_and_bodies_launch_directly(monkeypatch):
     assert replays == 0  # its Jacobi loop reads the residual on the host: nothing to capture
     _, replays, _ = _run(monkeypatch, "floating_box", 1, spacing=0.04)
     assert replays == 0  # bodies: the active set changes every broad-phase window
+
+
+def test_a_step_that_refuses_capture_runs_directly_with_a_warning(monkeypatch):
+    ran = []
+
+    class Refuses:
+        def __init__(self, **kwargs):
+            pass
+
+        def __enter__(self):
+            raise RuntimeError("not capturable here")
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(step_graph.wp, "ScopedCapture", Refuses)
+    with pytest.warns(RuntimeWarning, match="graph capture failed"):
+        ok = step_graph.run_steps(lambda: ran.append(1), 5, "cpu")
+    assert not ok and len(ran) == 5  # nothing lost: every step ran

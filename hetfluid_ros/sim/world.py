@@ -89,6 +89,7 @@ class World:
         self.substeps_total = 0
         self.fluid_removed = 0  # fluid particles removed for leaving the model's domain, since the start
         self.dt_scale = 1.0
+        self._graphs_work = True  # False once a capture failed on this device (see step_graph.run_steps)
         self.sound_speed = model.sound_speed  # [m/s] current; a fast Tait flow raises it
         self.expected_speed = model.expected_speed  # [m/s] undriven speed scale; edits raise it
         self._last_speed = float(np.linalg.norm(model.initial_fluid_velocities, axis=1).max(initial=0.0))
@@ -321,7 +322,7 @@ class World:
         """Run fluid steps of dt, each with ``rigid_steps`` contact substeps of dt / rigid_steps;
         with ``check``, stop early once a particle diverged. Returns how many substeps ran."""
         if not check and self._graphs_apply():
-            run_steps(lambda: self._fluid_step(dt, rigid_steps), fluid_steps, self.model.device)
+            self._graphs_work = run_steps(lambda: self._fluid_step(dt, rigid_steps), fluid_steps, self.model.device)
             return fluid_steps * rigid_steps
         checked = 0
         for k in range(fluid_steps):
@@ -336,7 +337,8 @@ class World:
     def _graphs_apply(self) -> bool:
         """Captured steps cover the fluid alone under WCSPH: DFSPH's Jacobi loops read their residual
         on the host, and bodies change their active set every broad-phase window."""
-        return (self.model.config.graph_capture == "on" and self.state.count > 0 and self.rigid.arrays.n == 0
+        return (self.model.config.graph_capture == "on" and self._graphs_work and self.state.count > 0
+                and self.rigid.arrays.n == 0
                 and not isinstance(self.solver, DFSPHSolver))
 
     def _fluid_step(self, dt: float, rigid_steps: int) -> None:
