@@ -26,17 +26,25 @@ def build_block(particles: int, device: str, spacing: float = 0.01, graph_captur
     return b.finalize(device)
 
 
-def _timed_frames(step, frames: int | None, min_wall: float, device: str) -> tuple[int, float]:
-    """(frames run, wall [s]): ``frames`` calls of step(), or (frames None) calls until ``min_wall``."""
+def _timed_frames(step, frames: int | None, min_wall: float, device: str) -> tuple[int, float, float]:
+    """(frames run, wall [s], process CPU [s]): ``frames`` calls of step(), or (frames None) calls
+    until ``min_wall``. On the CPU device (Warp runs kernels on the calling thread) the process CPU
+    time is the wall time of an idle machine, so it is the figure to compare on a shared one."""
     wp.synchronize_device(device)
-    done, t0 = 0, time.perf_counter()
+    done, t0, c0 = 0, time.perf_counter(), time.process_time()
     while (done < frames) if frames is not None else (done == 0 or time.perf_counter() - t0 < min_wall):
         step()
         done += 1
         if frames is None:
             wp.synchronize_device(device)
     wp.synchronize_device(device)
-    return done, time.perf_counter() - t0
+    return done, time.perf_counter() - t0, time.process_time() - c0
+
+
+def _rates(particles: int, frames: int, steps: int, wall: float, cpu: float) -> dict:
+    return {"frames": frames, "substeps": steps, "wall_s": wall, "process_cpu_s": cpu, "steps_per_s": steps / wall,
+            "step_latency_ms": 1e3 * wall / steps, "particle_steps_per_s": particles * steps / wall,
+            "particle_steps_per_cpu_s": particles * steps / cpu}
 
 
 def measure_ours(particles: int, device: str, frames: int | None, min_wall: float = 0.5,
@@ -45,11 +53,10 @@ def measure_ours(particles: int, device: str, frames: int | None, min_wall: floa
     world = World(model)
     world.step_frame()  # compiles kernels, sizes the hash grid
     steps0 = world.substeps_total
-    done, wall = _timed_frames(world.step_frame, frames, min_wall, device)
+    done, wall, cpu = _timed_frames(world.step_frame, frames, min_wall, device)
     steps = world.substeps_total - steps0
-    return {"fluid_particles": model.fluid_count, "boundary_particles": model.boundary_count, "frames": done,
-            "substeps": steps, "wall_s": wall, "steps_per_s": steps / wall, "step_latency_ms": 1e3 * wall / steps,
-            "particle_steps_per_s": model.fluid_count * steps / wall}
+    return {"fluid_particles": model.fluid_count, "boundary_particles": model.boundary_count,
+            **_rates(model.fluid_count, done, steps, wall, cpu)}
 
 
 def measure_warp_example(particles: int, device: str, frames: int | None, min_wall: float = 0.5) -> dict:
@@ -76,10 +83,8 @@ def measure_warp_example(particles: int, device: str, frames: int | None, min_wa
         grid = int(e.height / (4.0 * h))
         e.grid = wp.HashGrid(grid, grid, grid)
         e.step()  # warm-up / compile
-        done, wall = _timed_frames(e.step, frames, min_wall, device)
-    steps = done * e.sim_step_to_frame_ratio
-    return {"fluid_particles": e.n, "frames": done, "substeps": steps, "wall_s": wall, "steps_per_s": steps / wall,
-            "step_latency_ms": 1e3 * wall / steps, "particle_steps_per_s": e.n * steps / wall}
+        done, wall, cpu = _timed_frames(e.step, frames, min_wall, device)
+    return {"fluid_particles": e.n, **_rates(e.n, done, done * e.sim_step_to_frame_ratio, wall, cpu)}
 
 
 def run(particles: int, device: str, frames: int, compare_example: bool) -> dict:

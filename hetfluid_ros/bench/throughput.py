@@ -33,15 +33,16 @@ def run(device: str, counts=DEFAULT_COUNTS, min_wall: float = 0.5, example: bool
             row["ours_direct"] = measure_ours(int(n), device, None, min_wall, graph_capture="off")
         if example:
             row["warp_example_sph"] = measure_warp_example(int(n), device, None, min_wall)
-            row["ratio_vs_example"] = row["ours"]["particle_steps_per_s"] / row["warp_example_sph"][
-                "particle_steps_per_s"]
+            ours, theirs = row["ours"], row["warp_example_sph"]
+            row["ratio_vs_example"] = ours["particle_steps_per_s"] / theirs["particle_steps_per_s"]
+            row["ratio_vs_example_cpu_s"] = ours["particle_steps_per_cpu_s"] / theirs["particle_steps_per_cpu_s"]
         rows.append(row)
         ours = row["ours"]
-        progress(f"N={ours['fluid_particles']:>9,d}: {ours['particle_steps_per_s']:.3g} particle-steps/s, "
-                 f"{ours['step_latency_ms']:.3f} ms/step"
+        progress(f"N={ours['fluid_particles']:>9,d}: {ours['particle_steps_per_s']:.3g} particle-steps/s "
+                 f"({ours['particle_steps_per_cpu_s']:.3g} per process CPU s), {ours['step_latency_ms']:.3f} ms/step"
                  + (f" ({row['ours_direct']['step_latency_ms']:.3f} direct)" if "ours_direct" in row else "")
-                 + (f", {row['ratio_vs_example']:.2f}x example_sph"
-                                                              if example else ""))
+                 + (f", {row['ratio_vs_example']:.2f}x example_sph ({row['ratio_vs_example_cpu_s']:.2f}x per CPU s)"
+                    if example else ""))
     return {"suite": "throughput", "device": str(wp.get_device(device)), "device_name": wp.get_device(device).name,
             "min_wall_s": min_wall, "rows": rows}
 

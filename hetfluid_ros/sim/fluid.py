@@ -20,6 +20,7 @@ from .hashing import SpatialHash
 from .density_diffusion import (add_sample_density_rate, continuity_fields, continuity_rate, integrate_density,
                                 predict_velocity, start_density)
 from .launches import LaunchCache
+from .neighbors import FixedNeighborList, NeighborRows, neighbor
 from .kernels import SPIKY_FACTOR, poly6_grad, poly6_laplacian, spiky, spiky_grad, spiky_np, viscosity_laplacian
 from .model import EOS_TAIT, Model, tait_stiffness
 from .state import State
@@ -66,23 +67,20 @@ def tensile_term(p: float, rho: float):
 
 
 @wp.kernel
-def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3),
-                    static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                    has_static: int, mass: float, h: float, density_scale: float, rho0: float, eos: int,
+def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), nbrs: NeighborRows,
+                    xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                    mass: float, h: float, density_scale: float, rho0: float, eos: int,
                     stiffness: float, gamma: float, rho_out: wp.array(dtype=float), p_out: wp.array(dtype=float)):
     tid = wp.tid()
     i = wp.hash_grid_point_id(fluid_grid, tid)
     xi = x[i]
     rho = float(0.0)
-    q = wp.hash_grid_query(fluid_grid, xi, h)
-    j = int(0)
-    while wp.hash_grid_query_next(q, j):
-        rho += mass * spiky(wp.length_sq(xi - x[j]), h)
-    if has_static:
-        qb = wp.hash_grid_query(static_grid, xi, h)
-        b = int(0)
-        while wp.hash_grid_query_next(qb, b):
-            rho += psi[b] * spiky(wp.length_sq(xi - xb[b]), h)
+    nf = nbrs.fluid_count[tid]
+    for k in range(nf):
+        rho += mass * spiky(wp.length_sq(xi - x[neighbor(nbrs, tid, k)]), h)
+    for k in range(nf, nbrs.total_count[tid]):
+        b = neighbor(nbrs, tid, k)
+        rho += psi[b] * spiky(wp.length_sq(xi - xb[b]), h)
     rho *= density_scale
     rho_out[i] = rho
     p_out[i] = equation_of_state(rho, rho0, eos, stiffness, gamma)
@@ -90,9 +88,9 @@ def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3),
 
 @wp.kernel
 def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                   rho: wp.array(dtype=float), p: wp.array(dtype=float),
-                   static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                   friction: wp.array(dtype=float), has_static: int, corr: wp.array(dtype=wp.mat33),
+                   rho: wp.array(dtype=float), p: wp.array(dtype=float), nbrs: NeighborRows,
+                   xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                   friction: wp.array(dtype=float), corr: wp.array(dtype=wp.mat33),
                    mass: float, h: float, wall_correction: float, mu: float, sigma: float,
                    surface_threshold: float, contact_range: float, contact_k: float, contact_c: float,
                    gravity: wp.vec3, tensile_eps: float, inv_w_dx: float, a_out: wp.array(dtype=wp.vec3)):
@@ -108,34 +106,31 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
     f_wall = wp.vec3(0.0)  # force [N] from static boundary samples
     normal = wp.vec3(0.0)  # colour-field gradient
     curvature_sum = float(0.0)  # colour-field Laplacian
-    q = wp.hash_grid_query(fluid_grid, xi, h)
-    j = int(0)
-    while wp.hash_grid_query_next(q, j):
+    nf = nbrs.fluid_count[tid]
+    for k in range(nf):
+        j = neighbor(nbrs, tid, k)
         if j != i:
             r = xi - x[j]
             r2 = wp.length_sq(r)
-            if r2 < h * h:
-                dist = wp.sqrt(r2)
-                rhoj = rho[j]
-                # symmetric pressure term (momentum conserving; Müller's (p_i+p_j)/2 form yields
-                # only half of grad p on a full neighbourhood, doubling hydrostatic compression)
-                pair = p_i / (rhoi * rhoi) + p[j] / (rhoj * rhoj)
-                if tensile_eps > 0.0:  # negative pressure allowed: Monaghan's repulsion against pairing
-                    fw = spiky(r2, h) * inv_w_dx
-                    fw = fw * fw
-                    pair += tensile_eps * (tensile_term(p_i, rhoi) + tensile_term(p[j], rhoj)) * fw * fw
-                f_pressure -= (0.5 * (corr_i + corr[j])) * ((mass * rhoi * pair) * spiky_grad(r, dist, h))
-                f_visc += (mass * viscosity_laplacian(dist, h) / rhoj) * (v[j] - vi)
-                if sigma > 0.0:
-                    normal += (mass / rhoj) * poly6_grad(r, r2, h)
-                    curvature_sum += (mass / rhoj) * poly6_laplacian(r2, h)
-    if has_static:
-        qb = wp.hash_grid_query(static_grid, xi, h)
-        b = int(0)
-        while wp.hash_grid_query_next(qb, b):
-            r = xi - xb[b]
-            f_wall += boundary_pair_force(r, wp.length(r), rhoi, p_i, vi, psi[b], friction[b], mass, mu, h,
-                                          wall_correction, contact_range, contact_k, contact_c)
+            dist = wp.sqrt(r2)
+            rhoj = rho[j]
+            # symmetric pressure term (momentum conserving; Müller's (p_i+p_j)/2 form yields
+            # only half of grad p on a full neighbourhood, doubling hydrostatic compression)
+            pair = p_i / (rhoi * rhoi) + p[j] / (rhoj * rhoj)
+            if tensile_eps > 0.0:  # negative pressure allowed: Monaghan's repulsion against pairing
+                fw = spiky(r2, h) * inv_w_dx
+                fw = fw * fw
+                pair += tensile_eps * (tensile_term(p_i, rhoi) + tensile_term(p[j], rhoj)) * fw * fw
+            f_pressure -= (0.5 * (corr_i + corr[j])) * ((mass * rhoi * pair) * spiky_grad(r, dist, h))
+            f_visc += (mass * viscosity_laplacian(dist, h) / rhoj) * (v[j] - vi)
+            if sigma > 0.0:
+                normal += (mass / rhoj) * poly6_grad(r, r2, h)
+                curvature_sum += (mass / rhoj) * poly6_laplacian(r2, h)
+    for k in range(nf, nbrs.total_count[tid]):
+        b = neighbor(nbrs, tid, k)
+        r = xi - xb[b]
+        f_wall += boundary_pair_force(r, wp.length(r), rhoi, p_i, vi, psi[b], friction[b], mass, mu, h,
+                                      wall_correction, contact_range, contact_k, contact_c)
     f = f_pressure + mu * f_visc
     if sigma > 0.0:
         n_len = wp.length(normal)
@@ -206,6 +201,7 @@ class FluidSolver:
         self.model = model
         self.fluid_hash = SpatialHash(model.h, model.device)
         cfg = model.config
+        self.neighbors = FixedNeighborList(model.device, cfg.spacing, model.h)  # rebuilt every evaluate
         self.integrator = INTEGRATOR_SYMPLECTIC if cfg.integrator == "symplectic_euler" else INTEGRATOR_EXPLICIT
         self.contact_range = WALL_CONTACT_RANGE * cfg.spacing
         self.set_sound_speed(model.sound_speed)
@@ -248,6 +244,7 @@ class FluidSolver:
         self.contact_k, self.contact_c = wall_contact_gains(self.sound_speed, m.h)
 
     def reset_monitors(self) -> None:
+        self.neighbors.reset_monitor()
         self.max_speed.zero_()
         self.max_accel.zero_()
         self.bad_count.zero_()
@@ -306,13 +303,14 @@ class FluidSolver:
         cfg = m.config
         bnd = self.boundary
         self.fluid_hash.build(state.x)
+        self.neighbors.build(self.fluid_hash, state.x, bnd, self.launches)
         static_id = bnd.table.id if bnd.count else self.fluid_hash.id
         has_static = 1 if bnd.count else 0
         if self.continuity:
             self._continuity_density(state, static_id, has_static)
         else:
-            self.launches.launch("compute_density", compute_density, n, [self.fluid_hash.id, state.x, static_id,
-                                 bnd.positions, bnd.psi, has_static, m.particle_mass, m.h, m.density_scale,
+            self.launches.launch("compute_density", compute_density, n, [self.fluid_hash.id, state.x,
+                                 self.neighbors.rows, bnd.positions, bnd.psi, m.particle_mass, m.h, m.density_scale,
                                  m.rest_density, m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p])
         if hooks is not None:
             hooks.fluid_density(self, state)
@@ -320,7 +318,7 @@ class FluidSolver:
         if cfg.gradient_correction == "particle":
             gradient_corrections(self, state, corr)  # reads every density, body contributions included
         self.launches.launch("compute_forces", compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho,
-                             state.p, static_id, bnd.positions, bnd.psi, bnd.friction, has_static, corr, m.particle_mass,
+                             state.p, self.neighbors.rows, bnd.positions, bnd.psi, bnd.friction, corr, m.particle_mass,
                              m.h, m.gradient_correction, cfg.viscosity, cfg.surface_tension, cfg.surface_threshold,
                              self.contact_range, self.contact_k, self.contact_c, m.gravity, self.tensile_eps,
                              self.inv_w_dx, state.a])
@@ -339,7 +337,7 @@ class FluidSolver:
                 self.near_wall = wp.zeros(n, dtype=int)
         if self._fresh_state is not state:
             self.launches.launch("compute_density_fresh", compute_density, n, [self.fluid_hash.id, state.x,
-                                 static_id, bnd.positions, bnd.psi, has_static, m.particle_mass, m.h,
+                                 self.neighbors.rows, bnd.positions, bnd.psi, m.particle_mass, m.h,
                                  m.density_scale, m.rest_density, m.eos, self.stiffness, cfg.tait_gamma,
                                  self.kernel_rho, state.p])
             self.launches.launch("start_density", start_density, n, [self.kernel_rho, m.rest_density, state.rho])

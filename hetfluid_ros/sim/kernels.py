@@ -105,6 +105,11 @@ def _lattice_offsets(spacing: float, h: float) -> np.ndarray:
     return r[r < h]
 
 
+def lattice_neighbor_count(spacing: float, h: float) -> int:
+    """Sites of a full cubic lattice within h of one site, itself included (33 at h = 2 dx)."""
+    return len(_lattice_offsets(spacing, h))
+
+
 def lattice_poly6_sum(spacing: float, h: float) -> float:
     """Sum of W_poly6 over a full cubic lattice (self included) [1/m^3]."""
     return float(poly6_np(_lattice_offsets(spacing, h), h).sum())

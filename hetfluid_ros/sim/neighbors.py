@@ -1,21 +1,30 @@
-"""Flat (CSR) neighbour lists built once per step from the hash grids and reused by every pass.
+"""The neighbourhood search: neighbour lists built once per step from the hash grids, reused by every pass.
 
-A Jacobi pressure solver makes 2 neighbour passes per iteration; walking the hash grid each time
-would cost a cell walk plus the distance filter per pass. :class:`NeighborList` stores, for every
-fluid particle i, the indices j of the points within h of it (count, offset, index: CSR) together
-with the kernel gradient of each pair, so an iteration is one contiguous loop per particle.
+Walking the hash grid visits 27 cells, about 7 times more candidates than lie within h (216
+against 30 at h = 2 dx); a list pays that walk once per step however many passes read it.
 
-The lists are built in two launches (count, then fill after an exclusive scan); the storage grows
-by 25% steps and is never shrunk, so a steady run allocates nothing after its first frames.
-The order of j inside a row is the hash grid's (deterministic on one device), so sums over a row
-repeat bit-for-bit.
+:class:`FixedNeighborList` (WCSPH: the density and the force pass) holds, per fluid particle, the
+fluid particles and static boundary samples within h in fixed-length rows in the fluid hash's
+cell order, built in one launch with no read back to the host; a row too long for its capacity is
+detected once a frame and the frame rerun with longer rows (never a truncated sum in a result).
+
+:class:`NeighborList` (DFSPH: 2 passes per Jacobi iteration) is flat (CSR: count, offset, index)
+and stores the kernel gradient of each pair beside its index, so an iteration is one contiguous
+loop per particle. It is built in two launches (count, then fill after an exclusive scan, one int
+read for the size); the storage grows by 25% steps and is never shrunk, so a steady run
+allocates nothing after its first frames.
+
+In both, the order of j inside a row is the hash grid's (deterministic on one device), so sums
+over a row repeat bit-for-bit.
 """
 
 from __future__ import annotations
 
+import math
+
 import warp as wp
 
-from .kernels import spiky_grad
+from .kernels import lattice_neighbor_count, spiky_grad
 
 
 @wp.kernel
@@ -94,3 +103,134 @@ class NeighborList:
             self.grad = wp.zeros(cap, dtype=wp.vec3, device=d)
         wp.launch(fill_neighbors, n, [x, point_grid, points, h, grad_scale, ex, self.offsets, self.index, self.grad],
                   device=d)
+
+
+# -- fixed-capacity rows in the fluid hash's cell order (the WCSPH passes) ------------------------
+
+GROWTH = 1.25  # capacity after an overflow: the largest count seen times this
+MAX_CAPACITY = 1024  # more points within h than this: the fluid has collapsed, not a list to grow
+
+
+@wp.struct
+class NeighborRows:
+    """What a pass reads of a :class:`FixedNeighborList` (see there): entry k of row tid is
+    ``index[tid * row_stride + k * slot_stride]``."""
+
+    index: wp.array(dtype=int)
+    fluid_count: wp.array(dtype=int)
+    total_count: wp.array(dtype=int)
+    row_stride: int
+    slot_stride: int
+
+
+@wp.func
+def neighbor(rows: NeighborRows, tid: int, k: int):
+    """Entry k of row tid: a fluid index for k < fluid_count[tid], else a static sample index."""
+    return rows.index[tid * rows.row_stride + k * rows.slot_stride]
+
+
+@wp.kernel
+def fill_fixed_neighbors(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), static_grid: wp.uint64,
+                         xb: wp.array(dtype=wp.vec3), has_static: int, h: float, capacity: int,
+                         rows: NeighborRows, max_count: wp.array(dtype=int)):
+    """Row ``tid`` (the particle ``hash_grid_point_id(fluid_grid, tid)``): the fluid particles within
+    h, itself included, then the static samples within h, each group in the hash query's order."""
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(fluid_grid, tid)
+    xi = x[i]
+    base = tid * rows.row_stride
+    c = int(0)
+    q = wp.hash_grid_query(fluid_grid, xi, h)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        if wp.length_sq(xi - x[j]) < h * h:
+            if c < capacity:
+                rows.index[base + c * rows.slot_stride] = j
+            c += 1
+    rows.fluid_count[tid] = wp.min(c, capacity)
+    if has_static:
+        qb = wp.hash_grid_query(static_grid, xi, h)
+        b = int(0)
+        while wp.hash_grid_query_next(qb, b):
+            if wp.length_sq(xi - xb[b]) < h * h:
+                if c < capacity:
+                    rows.index[base + c * rows.slot_stride] = b
+                c += 1
+    rows.total_count[tid] = wp.min(c, capacity)
+    wp.atomic_max(max_count, 0, c)  # max is order-independent: runs stay reproducible
+
+
+class FixedNeighborList:
+    """Per fluid particle, the fluid particles and static boundary samples within h, rebuilt every
+    substep from the hashes and read by the density and the force pass (one hash walk, not two).
+
+    Row ``tid`` belongs to particle ``hash_grid_point_id(fluid_grid, tid)`` (cell order, as the
+    passes' threads run), entry k of it sits at ``index[tid * row_stride + k * slot_stride]``:
+    slot-major on CUDA (a warp's loads are contiguous), row-major on the CPU (a row is one cache
+    line run). Slots [0, fluid_count) hold fluid indices (self included), [fluid_count,
+    total_count) static sample indices, both in the hash query's order, so a sum over a row
+    adds exactly the non-zero terms of the sum over the query, in the same order: the results are
+    bit-identical to walking the hash.
+
+    Capacity is fixed per build so the build never reads back to the host. A row that would be
+    longer is truncated and its true length raises ``max_count``; the World checks
+    :meth:`overflowed` once a frame, and after one it calls :meth:`grow` and reruns the frame, so a
+    truncated row never ends up in a result. Past ``MAX_CAPACITY`` :meth:`grow` raises
+    :class:`NeighborOverflow`.
+    """
+
+    def __init__(self, device, spacing: float, h: float):
+        self.device = wp.get_device(device)
+        self.h = float(h)
+        full = lattice_neighbor_count(spacing, h)  # a full lattice neighbourhood, self included
+        self.capacity = min(MAX_CAPACITY, int(math.ceil(1.5 * full / 4.0)) * 4)
+        self.n = -1
+        self.longest = 0  # the longest row of the last overflowed() check
+        with wp.ScopedDevice(self.device):
+            self.max_count = wp.zeros(1, dtype=int)
+            self._resize(0)
+
+    def _resize(self, n: int) -> None:
+        rows = NeighborRows()  # a new struct: launch caches repack it
+        with wp.ScopedDevice(self.device):
+            rows.index = wp.zeros(max(1, n * self.capacity), dtype=int)
+            rows.fluid_count = wp.zeros(n, dtype=int)
+            rows.total_count = wp.zeros(n, dtype=int)
+        rows.row_stride, rows.slot_stride = (1, n) if self.device.is_cuda else (self.capacity, 1)
+        self.rows, self.n = rows, n
+
+    def build(self, fluid_hash, x: wp.array, boundary, launches) -> None:
+        """Rows for the ``x`` hashed in ``fluid_hash`` against themselves and ``boundary``'s samples."""
+        n = x.shape[0]
+        if n != self.n:
+            self._resize(n)
+        if n == 0:
+            return
+        has_static = 1 if boundary.count else 0
+        static_id = boundary.table.id if has_static else fluid_hash.id
+        launches.launch("fill_fixed_neighbors", fill_fixed_neighbors, n, [
+            fluid_hash.id, x, static_id, boundary.positions, has_static, self.h, self.capacity, self.rows,
+            self.max_count])
+
+    def reset_monitor(self) -> None:
+        self.max_count.zero_()
+
+    def overflowed(self) -> bool:
+        """Whether a row was truncated since :meth:`reset_monitor` (one int read): the results since
+        then are wrong; :meth:`grow`, then recompute them."""
+        self.longest = int(self.max_count.numpy()[0])
+        return self.longest > self.capacity
+
+    def grow(self) -> None:
+        """Rows long enough for the longest seen (:meth:`overflowed`) with room to spare; resets the
+        monitor. NeighborOverflow past ``MAX_CAPACITY``."""
+        if self.longest > MAX_CAPACITY:
+            raise NeighborOverflow(f"a fluid particle has {self.longest} fluid particles and boundary samples "
+                                   f"within h = {self.h:g} m (more than {MAX_CAPACITY}): the fluid has collapsed")
+        self.capacity = min(MAX_CAPACITY, int(math.ceil(GROWTH * self.longest / 4.0)) * 4)
+        self._resize(self.n)
+        self.max_count.zero_()
+
+
+class NeighborOverflow(RuntimeError):
+    """More neighbours within h than any physical fluid has (see :class:`FixedNeighborList`)."""

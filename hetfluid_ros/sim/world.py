@@ -16,6 +16,7 @@ from .dfsph import DFSPHSolver
 from .fluid import FluidSolver
 from .config import EXPLICIT_EULER_STEP, JET_FACTOR, RUNAWAY_FACTOR
 from .model import EOS_TAIT, Model
+from .neighbors import NeighborOverflow
 from .probes import ProbeSet
 from .rigid.bodies import quat_to_matrix_np, rotate_np
 from .rigid.solver import RigidSolver
@@ -149,6 +150,11 @@ class World:
             rigid.hydro.begin_frame(rigid.buffers, rigid.arrays.n)
             self.solver.reset_monitors()
             substeps, dt, bad_bodies, info = self._advance(frame_dt, check=retries > 0)
+            if self.solver.neighbors.overflowed():  # a truncated neighbour row: redo the frame, no dt cut
+                self.state.copy_from(self._snapshot)
+                rigid.restore(body_snapshot)
+                self._grow_neighbor_rows()
+                continue
             bad = int(self.solver.bad_count.numpy()[0]) if self.state.count else 0
             gain = self._energy_gain() if guard_energy and bad == 0 and bad_bodies == 0 else 0.0
             if bad == 0 and bad_bodies == 0 and gain <= self.energy_gain_tolerance:
@@ -536,9 +542,22 @@ class World:
         if self.rigid.arrays.n and self.state.count:
             self.rigid.begin_frame(self.model.config.frame_dt, self.state.x, self._last_speed, all_active=True)
             self.rigid.pre_fluid(self.model.config.frame_dt)
-            self.solver.evaluate(self.state, hooks=self.rigid)
+            hooks = self.rigid
         else:
-            self.solver.evaluate(self.state)
+            hooks = None
+        self.solver.neighbors.reset_monitor()
+        self.solver.evaluate(self.state, hooks=hooks)
+        if self.solver.neighbors.overflowed():
+            self._grow_neighbor_rows()
+            self.solver.evaluate(self.state, hooks=hooks)
+
+    def _grow_neighbor_rows(self) -> None:
+        """Longer fluid neighbour rows after a truncated one; SimulationDiverged if the fluid has
+        collapsed past any row length."""
+        try:
+            self.solver.neighbors.grow()
+        except NeighborOverflow as exc:
+            raise SimulationDiverged(f"frame {self.frame} (t = {self.time:.4g} s): {exc}") from exc
 
     def boundary_forces(self) -> np.ndarray:
         """Force [N] on every static boundary sample from the fluid, shape (nb, 3)."""

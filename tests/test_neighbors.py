@@ -1,0 +1,102 @@
+"""Fixed-capacity neighbour rows (sim/neighbors.py): the points within h, as brute force finds them;
+a row too long for its capacity reruns the frame with longer rows (bit-identical to a run that never
+overflowed), and a collapse past any row length stops with SimulationDiverged."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from hetfluid_ros.sim import neighbors
+from hetfluid_ros.sim.config import SolverConfig
+from hetfluid_ros.sim.hashing import SpatialHash
+from hetfluid_ros.sim.model import ModelBuilder
+from hetfluid_ros.sim.world import SimulationDiverged, World
+
+
+class _Boundary:
+    def __init__(self, points, h):
+        self.positions = wp.array(points.astype(np.float32), dtype=wp.vec3, device="cpu")
+        self.table = SpatialHash(h, "cpu", dim=16)
+        self.table.build(self.positions)
+        self.count = len(points)
+
+
+@wp.kernel
+def _point_ids(grid: wp.uint64, out: wp.array(dtype=int)):
+    tid = wp.tid()
+    out[tid] = wp.hash_grid_point_id(grid, tid)
+
+
+def test_rows_hold_exactly_the_points_within_h_and_overflow_is_counted():
+    rng = np.random.default_rng(3)
+    h = 0.1
+    x_np = rng.uniform(-0.3, 0.3, (400, 3)) - 5.0  # away from the origin: the hash wraps
+    walls = rng.uniform(-0.35, 0.35, (300, 3)) - 5.0
+    x = wp.array(x_np.astype(np.float32), dtype=wp.vec3, device="cpu")
+    fluid = SpatialHash(h, "cpu", dim=16)
+    fluid.build(x)
+    bnd = _Boundary(walls, h)
+    lst = neighbors.FixedNeighborList("cpu", 0.05, h)
+    lst.build(fluid, x, bnd, _launches())
+    ids = wp.zeros(len(x_np), dtype=int, device="cpu")
+    wp.launch(_point_ids, len(x_np), [fluid.id, ids], device="cpu")
+    r = lst.rows
+    index, nf, nt = r.index.numpy(), r.fluid_count.numpy(), r.total_count.numpy()
+    xf, wf = x_np.astype(np.float32), walls.astype(np.float32)
+    for tid, i in enumerate(ids.numpy()):
+        entries = [int(index[tid * r.row_stride + k * r.slot_stride]) for k in range(nt[tid])]
+        near_f = np.flatnonzero(((xf - xf[i]) ** 2).sum(1, dtype=np.float32) < np.float32(h * h))
+        near_w = np.flatnonzero(((wf - xf[i]) ** 2).sum(1, dtype=np.float32) < np.float32(h * h))
+        assert sorted(entries[:nf[tid]]) == near_f.tolist() and sorted(entries[nf[tid]:]) == near_w.tolist()
+    longest = int(nt.max())
+    assert not lst.overflowed() and lst.longest == longest
+    lst.capacity = longest - 1  # negative control: a row that no longer fits is reported
+    lst._resize(len(x_np))
+    lst.build(fluid, x, bnd, _launches())
+    assert lst.overflowed() and r.total_count.numpy().max() <= longest
+
+
+def _launches():
+    from hetfluid_ros.sim.launches import LaunchCache
+
+    return LaunchCache("cpu")
+
+
+def _tank(**params):
+    cfg = SolverConfig.from_mapping({"spacing": 0.02, **params})
+    b = ModelBuilder(cfg)
+    b.add_tank([0, 0, 0], [0.2, 0.1, 0.2])
+    b.add_fluid_box([0, 0, 0], [0.1, 0.1, 0.12])
+    return World(b.finalize("cpu"))
+
+
+def _short_rows(world, capacity):
+    lst = world.solver.neighbors
+    lst.capacity = capacity
+    lst._resize(lst.n)
+
+
+def test_an_overflowed_frame_is_rerun_with_longer_rows_bit_identical():
+    reference, short = _tank(), _tank()
+    _short_rows(short, 8)  # far below the 33 a full kernel holds
+    truncated = _tank()
+    _short_rows(truncated, 8)
+    truncated.solver.evaluate(truncated.state)  # negative control: truncated rows give other forces
+    reference.solver.evaluate(reference.state)
+    assert not np.array_equal(truncated.state.a.numpy(), reference.state.a.numpy())
+    for _ in range(2):
+        reference.step_frame()
+        short.step_frame()
+    assert short.solver.neighbors.capacity > 8
+    assert np.array_equal(short.positions(), reference.positions())
+    assert np.array_equal(short.velocities(), reference.velocities())
+
+
+def test_a_collapse_past_any_row_length_stops_with_a_clear_error(monkeypatch):
+    world = _tank()
+    monkeypatch.setattr(neighbors, "MAX_CAPACITY", 16)
+    _short_rows(world, 16)
+    x0 = world.positions()
+    with pytest.raises(SimulationDiverged, match="within h .* the fluid has collapsed"):
+        world.step_frame()
+    assert np.array_equal(world.positions(), x0)  # rolled back: no truncated state is left to publish
