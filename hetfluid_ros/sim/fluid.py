@@ -90,8 +90,8 @@ def compute_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), nbrs: Nei
 def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                    rho: wp.array(dtype=float), p: wp.array(dtype=float), nbrs: NeighborRows,
                    xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                   friction: wp.array(dtype=float), corr: wp.array(dtype=wp.mat33),
-                   mass: float, h: float, wall_correction: float, mu: float, sigma: float,
+                   friction: wp.array(dtype=float), per_particle: int, corr: wp.array(dtype=wp.mat33),
+                   mass: float, h: float, lattice_correction: float, mu: float, sigma: float,
                    surface_threshold: float, contact_range: float, contact_k: float, contact_c: float,
                    gravity: wp.vec3, tensile_eps: float, inv_w_dx: float, a_out: wp.array(dtype=wp.vec3)):
     tid = wp.tid()
@@ -100,7 +100,11 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
     vi = v[i]
     rhoi = rho[i]
     p_i = p[i]
-    corr_i = corr[i]  # gradient correction (see gradient_correction.py)
+    # gradient correction (see gradient_correction.py): per particle, or the lattice factor, which
+    # spares every pair a 36-byte gather (and is what 0.5 (c I + c I) gives, bit for bit)
+    corr_i = wp.mat33(0.0)
+    if per_particle:
+        corr_i = corr[i]
     f_pressure = wp.vec3(0.0)
     f_visc = wp.vec3(0.0)
     f_wall = wp.vec3(0.0)  # force [N] from static boundary samples
@@ -121,7 +125,11 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
                 fw = spiky(r2, h) * inv_w_dx
                 fw = fw * fw
                 pair += tensile_eps * (tensile_term(p_i, rhoi) + tensile_term(p[j], rhoj)) * fw * fw
-            f_pressure -= (0.5 * (corr_i + corr[j])) * ((mass * rhoi * pair) * spiky_grad(r, dist, h))
+            g = (mass * rhoi * pair) * spiky_grad(r, dist, h)
+            if per_particle:
+                f_pressure -= (0.5 * (corr_i + corr[j])) * g
+            else:
+                f_pressure -= lattice_correction * g
             f_visc += (mass * viscosity_laplacian(dist, h) / rhoj) * (v[j] - vi)
             if sigma > 0.0:
                 normal += (mass / rhoj) * poly6_grad(r, r2, h)
@@ -130,7 +138,7 @@ def compute_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arra
         b = neighbor(nbrs, tid, k)
         r = xi - xb[b]
         f_wall += boundary_pair_force(r, wp.length(r), rhoi, p_i, vi, psi[b], friction[b], mass, mu, h,
-                                      wall_correction, contact_range, contact_k, contact_c)
+                                      lattice_correction, contact_range, contact_k, contact_c)
     f = f_pressure + mu * f_visc
     if sigma > 0.0:
         n_len = wp.length(normal)
@@ -233,7 +241,6 @@ class FluidSolver:
             self.v_next = wp.zeros(0, dtype=wp.vec3)
             self.near_wall = wp.zeros(0, dtype=int)  # continuity: 1 where a wall sample is within h
             self._corr = wp.zeros(0, dtype=wp.mat33)
-            self._corr_mode = ""
 
     def set_sound_speed(self, sound_speed: float) -> None:
         """Use sound speed c [m/s]: the Tait stiffness and the wall contact gains follow it (the
@@ -277,13 +284,10 @@ class FluidSolver:
         return self.outside.numpy() != 0
 
     def gradient_corrections(self, n: int) -> wp.array:
-        """The (n,) mat33 pressure-gradient corrections of the last :meth:`evaluate` (the lattice
-        factor times the identity until one ran, and for solvers that keep it constant)."""
-        mode = self.model.config.gradient_correction
-        if self._corr.shape[0] != n or self._corr_mode != mode:
-            self._corr_mode = mode
-            eye = np.eye(3, dtype=np.float32) * np.float32(self.model.gradient_correction)
-            self._corr = wp.array(np.broadcast_to(eye, (n, 3, 3)).copy(), dtype=wp.mat33, device=self.model.device)
+        """The (n,) mat33 per-particle pressure-gradient corrections ('particle' mode; each
+        :meth:`evaluate` fills them)."""
+        if self._corr.shape[0] != n:
+            self._corr = wp.zeros(n, dtype=wp.mat33, device=self.model.device)
         return self._corr
 
     def runaway_particles(self) -> np.ndarray:
@@ -314,13 +318,13 @@ class FluidSolver:
                                  m.rest_density, m.eos, self.stiffness, cfg.tait_gamma, state.rho, state.p])
         if hooks is not None:
             hooks.fluid_density(self, state)
-        corr = self.gradient_corrections(n)
-        if cfg.gradient_correction == "particle":
-            gradient_corrections(self, state, corr)  # reads every density, body contributions included
+        per_particle = 1 if cfg.gradient_correction == "particle" else 0
+        if per_particle:  # reads every density, body contributions included
+            gradient_corrections(self, state, self.gradient_corrections(n))
         self.launches.launch("compute_forces", compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho,
-                             state.p, self.neighbors.rows, bnd.positions, bnd.psi, bnd.friction, corr, m.particle_mass,
-                             m.h, m.gradient_correction, cfg.viscosity, cfg.surface_tension, cfg.surface_threshold,
-                             self.contact_range, self.contact_k, self.contact_c, m.gravity, self.tensile_eps,
+                             state.p, self.neighbors.rows, bnd.positions, bnd.psi, bnd.friction, per_particle,
+                             self._corr, m.particle_mass, m.h, m.gradient_correction, cfg.viscosity,
+                             cfg.surface_tension, cfg.surface_threshold, self.contact_range, self.contact_k, self.contact_c, m.gravity, self.tensile_eps,
                              self.inv_w_dx, state.a])
         if hooks is not None:
             hooks.fluid_accel(self, state)
