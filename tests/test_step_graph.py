@@ -34,11 +34,32 @@ def test_replayed_steps_equal_direct_launches(monkeypatch, extra):
         assert np.array_equal(a, b)
 
 
-def test_dfsph_and_bodies_launch_directly(monkeypatch):
+def test_dfsph_fluid_steps_launch_directly(monkeypatch):
     _, replays, _ = _run(monkeypatch, "dam_break", 1, spacing=0.025, pressure_solver="dfsph")
     assert replays == 0  # its Jacobi loop reads the residual on the host: nothing to capture
-    _, replays, _ = _run(monkeypatch, "floating_box", 1, spacing=0.04)
-    assert replays == 0  # bodies: the active set changes every broad-phase window
+
+
+def _bounce(monkeypatch, mode: str):
+    replays = []
+    real = wp.capture_launch
+    monkeypatch.setattr(step_graph.wp, "capture_launch", lambda graph: (replays.append(1), real(graph)))
+    world = World(load_scene("bounce", {"graph_capture": mode}).finalize("cpu"))
+    heights = []
+    for _ in range(30):  # 0.5 s: falls 0.3 m, hits the floor at ~0.24 s and rebounds
+        world.step_frame()
+        heights.append(world.body_poses()[1][-1, 2])
+    return np.array(heights), world.body_velocities()[0], len(replays)
+
+
+def test_replayed_contact_substeps_equal_direct_launches(monkeypatch):
+    """With bodies, a fluid step's contact substeps after the first replay one captured substep;
+    the friction slots' clock is a device counter, so the replays advance it too."""
+    direct_z, direct_v, direct_replays = _bounce(monkeypatch, "off")
+    graphed_z, graphed_v, replays = _bounce(monkeypatch, "on")
+    assert direct_replays == 0 and replays > 0
+    landed = int(np.argmax(direct_z < 0.035))  # first frame at the floor (rest: 0.025 above its top)
+    assert landed > 0 and direct_z[landed:].max() > direct_z[landed] + 0.03  # and it rebounded
+    assert np.array_equal(direct_z, graphed_z) and np.array_equal(direct_v, graphed_v)
 
 
 def test_a_step_that_refuses_capture_runs_directly_with_a_warning(monkeypatch):

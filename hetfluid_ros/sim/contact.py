@@ -339,12 +339,13 @@ def spring_normal_sums(
         has_static: int, static_reach: float, solid_center: wp.array(dtype=wp.vec3),
         solid_axes: wp.array(dtype=wp.mat33), solid_half: wp.array(dtype=wp.vec3),
         sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int),
-        slot_stamp: wp.array(dtype=int), slot_touch_k: wp.array(dtype=float), impact_overlap: float, step: int,
-        sum_out: wp.array(dtype=wp.vec3d)):
+        slot_stamp: wp.array(dtype=int), slot_touch_k: wp.array(dtype=float), impact_overlap: float,
+        contact_step: wp.array(dtype=int), sum_out: wp.array(dtype=wp.vec3d)):
     """Per active sphere: sum of k n [N/m] over the uncapped contacts :func:`compute_sphere_contacts`
     is about to evaluate (same k, :func:`pair_stiffness`; n points into this sphere). Reduced
     per body into the response that sizes the dashpots (:func:`damping_mass`)."""
     s = wp.tid()
+    step = contact_step[0]
     b = sphere_body[s]
     xi = sx[s]
     vi = sv[s]
@@ -468,8 +469,9 @@ def compute_sphere_contacts(
         has_fluid: int, fluid_radius: float, fluid_mass: float, fluid_omega2: float,
         sphere_global: wp.array(dtype=int), slot_key: wp.array(dtype=int), slot_stamp: wp.array(dtype=int),
         slot_stretch: wp.array(dtype=wp.vec3), slot_touch_k: wp.array(dtype=float), impact_overlap: float,
-        step: int, fluid_force_out: wp.array(dtype=wp.vec3d), fluid_torque_out: wp.array(dtype=wp.vec3d),
-        force_out: wp.array(dtype=wp.vec3d), torque_out: wp.array(dtype=wp.vec3d)):
+        contact_step: wp.array(dtype=int), fluid_force_out: wp.array(dtype=wp.vec3d),
+        fluid_torque_out: wp.array(dtype=wp.vec3d), force_out: wp.array(dtype=wp.vec3d),
+        torque_out: wp.array(dtype=wp.vec3d)):
     """Contact force [N] and torque about the sphere centre [N m] on each active sphere; with
     ``has_fluid`` ('dem' coupling) also the fluid particles' part of them (fluid_*_out).
 
@@ -482,12 +484,14 @@ def compute_sphere_contacts(
     dashpots (:func:`damping_mass`).
     sphere_global: each sphere's index among all dynamic spheres, which keys its FRICTION_SLOTS
     contact history slots (slot_key: partner, global sphere index or -1 - static index;
-    slot_stamp: substep ``step`` of the last write; slot_stretch: tangential spring [m];
+    slot_stamp: contact substep (``contact_step[0]``, a device counter so that captured substeps
+    replay correctly) of the last write; slot_stretch: tangential spring [m];
     slot_touch_k: stiffness asked for at first touch [N/m], for an overlap of
     ``impact_overlap`` sphere radii). Pair forces are float32 and exact negatives of their
     mirror; they are summed in float64 so that the per-body totals cancel to float64 rounding
     (momentum conservation)."""
     s = wp.tid()
+    step = contact_step[0]
     b = sphere_body[s]
     xi = sx[s]
     vi = sv[s]
@@ -570,3 +574,10 @@ def compute_sphere_contacts(
         fluid_torque_out[s] = t - t_solid
     force_out[s] = f
     torque_out[s] = t
+
+
+@wp.kernel
+def advance_contact_step(contact_step: wp.array(dtype=int)):
+    """One more contact substep: the friction slots' clock, kept on the device so a captured
+    substep advances it on every replay."""
+    contact_step[0] = contact_step[0] + 1

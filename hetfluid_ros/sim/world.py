@@ -341,8 +341,9 @@ class World:
         return fluid_steps * rigid_steps
 
     def _graphs_apply(self) -> bool:
-        """Captured steps cover the fluid alone under WCSPH: DFSPH's Jacobi loops read their residual
-        on the host, and bodies change their active set every broad-phase window."""
+        """Whole fluid steps are captured for the fluid alone under WCSPH: DFSPH's Jacobi loops read
+        their residual on the host, and bodies change their active set every broad-phase window
+        (with bodies, a fluid step's contact substeps after its first are captured instead)."""
         return (self.model.config.graph_capture == "on" and self._graphs_work and self.state.count > 0
                 and self.rigid.arrays.n == 0
                 and not isinstance(self.solver, DFSPHSolver))
@@ -355,10 +356,15 @@ class World:
             self.solver.dt = dt  # DFSPH solves inside evaluate; WCSPH ignores it
             self.solver.evaluate(self.state, hooks=rigid)
         dt_contact = dt / rigid_steps
-        for k in range(rigid_steps):
-            if k:
-                rigid.advance_points()
+        rigid.post_fluid(self.solver, self.state, dt_contact)  # takes the fluid's push, held over the rest
+
+        def contact_substep():
+            rigid.advance_points()
             rigid.post_fluid(self.solver, self.state, dt_contact)
+
+        if rigid.body_count:
+            self._graphs_work = run_steps(contact_substep, rigid_steps - 1, self.model.device,
+                                          self.model.config.graph_capture == "on" and self._graphs_work)
         self.solver.integrate(self.state, dt)
 
     def _sync_boundary(self) -> None:

@@ -51,8 +51,8 @@ import warp as wp
 
 from ..boundary import BoundarySet, wall_contact_gains
 from ..broadphase import FLAG_BODY, FLAG_STATIC, BroadPhase, FluidOccupancy, body_pairs
-from ..contact import (FRICTION_SLOTS, compute_sphere_contacts, count_body_overlaps, reduce_body_overlaps,
-                       spring_normal_sums)
+from ..contact import (FRICTION_SLOTS, advance_contact_step, compute_sphere_contacts, count_body_overlaps,
+                       reduce_body_overlaps, spring_normal_sums)
 from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density, compute_sample_forces
 from ..hashing import SpatialHash
 from ..launches import LaunchCache
@@ -293,7 +293,7 @@ class RigidSolver:
             self.slot_stamp = wp.full(slots, -2, dtype=int)  # older than any "previous substep"
             self.slot_stretch = wp.zeros(slots, dtype=wp.vec3)
             self.slot_touch_k = wp.zeros(slots, dtype=float)
-        self.contact_step = 0
+            self.contact_step = wp.zeros(1, dtype=int)
 
     def _rebuild_static(self) -> None:
         """Static contact geometry: the model's solids (planes, tanks, boxes as oriented boxes,
@@ -671,7 +671,7 @@ class RigidSolver:
                                  self.slot_stamp,
                                  self.slot_stretch, self.slot_touch_k, IMPACT_OVERLAP, self.contact_step,
                                  self.s_fluid_force, self.s_fluid_torque, self.s_force, self.s_torque])
-            self.contact_step += 1
+            self.launches.launch("advance_contact_step", advance_contact_step, 1, [self.contact_step])
             if dem_fluid:
                 self.hydro.add_spheres(self, dt)
         if self.sample_total and self._sample_forces_due:  # the fluid's push: once per fluid step, then held
