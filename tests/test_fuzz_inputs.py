@@ -24,7 +24,7 @@ from hetfluid_ros.ros import marker_parsing as mp
 from hetfluid_ros.ros.runner import FLUID_ADD, RESET, SPAWN, RequestResult, SimRunner, build_world
 from hetfluid_ros.sim.budget import Budget
 from hetfluid_ros.sim.config import parameter_table
-from hetfluid_ros.sim.scenes import BUILTIN_SCENES, Scene, SceneError, load_scene, parse_scene
+from hetfluid_ros.sim.scenes import BUILTIN_SCENES, Scene, SceneError, load_scene, many_bodies, parse_scene
 from test_node_requests import TEAPOT, TINY_SCENE
 
 FUZZ = settings(max_examples=100, deadline=None, database=None,
@@ -211,7 +211,9 @@ MESH_SCENE = {"parameters": {"spacing": 0.03},
                          {"box": {"lo": [0.2, 0, 0], "hi": [0.3, 0.1, 0.1]}}],
               "bodies": [{"name": "can", "shape": "cylinder", "size": [0.03, 0.1], "position": [0, 0, 0.5],
                           "orientation": [0, 0, 0, 1], "static": True}]}
-BASES = [load_scene(name).raw for name in BUILTIN_SCENES] + [MESH_SCENE]
+# many_bodies at its smallest: the default 10,000 bodies make each parse 0.4 s
+BASES = [load_scene(name).raw for name in BUILTIN_SCENES if name != "many_bodies"] + [MESH_SCENE,
+                                                                                    many_bodies.scene_data(16)]
 
 
 def _paths(obj, prefix=()):

@@ -7,6 +7,7 @@
   hetfluid-bench pareto --from-json CPU.json [--from-json GPU.json] [--out DIR]
   hetfluid-bench throughput [--particles N1,N2,...] [--device D] [--min-wall S] [--json F]
   hetfluid-bench paper [--device D] [--frames F] [--reps R] [--config CF,RB] [--quick] [--out DIR]
+  hetfluid-bench many_bodies [--bodies N] [--device D] [--frames F] [--reps R] [--json F] [--out DIR]
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "file (same size and device), keeping the others")
     r.add_argument("--from-json", action="append", metavar="F", help="no runs: draw saved results (--out DIR) and "
                    "print the error-budget table (a CPU and a GPU file: both costs)")
-    from . import paper, throughput
+    from . import many_bodies_bench, paper, throughput
 
     throughput.add_arguments(sub.add_parser("throughput", help="fluid-only particle-steps/s over N, beside "
                                             "example_sph", description=throughput.__doc__,
@@ -81,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     paper.build_parser(sub.add_parser("paper", help="the paper's Tables 1-3 (teapot_rain, cpu / gpu_all / "
                                       "heterogeneous)", description=paper.__doc__,
                                       formatter_class=argparse.RawDescriptionHelpFormatter))
+    many_bodies_bench.build_parser(sub.add_parser("many_bodies", help="heterogeneous against gpu_all on the "
+                                                  "many_bodies scene (10,000 bodies, most flying free or asleep)",
+                                                  description=many_bodies_bench.__doc__,
+                                                  formatter_class=argparse.RawDescriptionHelpFormatter))
     return p
 
 
@@ -151,6 +156,10 @@ def main(argv=None) -> int:
         from . import paper
 
         return paper.main_args(args)
+    if args.suite == "many_bodies":
+        from . import many_bodies_bench
+
+        return many_bodies_bench.main_args(args)
     if args.suite == "throughput":
         from . import throughput
 

@@ -180,7 +180,7 @@ CASES_LIST = [
 ] + [
     _case(f"rest_{name}", "builtin",
           f"built-in scene '{name}' with every default, 10 s (quick: coarser fluid, 1 s; teapot_rain 0.3 s, "
-          "stack and momentum 0.5 s)",
+          "stack and momentum 0.5 s; many_bodies 1.5 s, quick 64 bodies for 0.05 s)",
           P(sc.case_builtin_rest, name=name), RUNS, NO_NAN, NO_ESCAPE, NO_GROWTH)
     for name in BUILTIN_SCENES
 ]

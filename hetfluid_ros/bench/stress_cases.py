@@ -38,7 +38,7 @@ from ..sim.config import SolverConfig
 from ..sim.model import ModelBuilder
 from ..sim.rigid.bodies import quat_to_matrix_np
 from ..sim.rigid.spec import BodySpec
-from ..sim.scenes import load_scene
+from ..sim.scenes import load_scene, many_bodies
 from ..sim.world import SimulationDiverged, World
 from .progress import Progress
 from .validate import DAM_A, surge_front
@@ -656,7 +656,13 @@ QUICK_SPACING = {"hydrostatic": 0.02, "dam_break": DAM_A / 12, "demo": 0.05, "fl
 # the impact scene samples its probes every millisecond; the rest case needs no probes
 QUICK_FRAME_DT = {"impact_pressure": 1 / 60}
 # [s] where 1 s is slow on 2 cores: 200 teapots (1 s takes 1.5 min), stiff DEM stacks and collisions
-QUICK_DURATION = {"teapot_rain": 0.3, "stack": 0.5, "momentum": 0.5}
+QUICK_DURATION = {"teapot_rain": 0.3, "stack": 0.5, "momentum": 0.5, "many_bodies": 0.05}
+# scenes whose 10 s would take a GPU for too long: their own duration (many_bodies: every flyer landed)
+DURATION = {"many_bodies": 1.5}
+# sized scenes (hetfluid_ros.sim.scenes.many_bodies): quick on 64 bodies at the scene's spacing (its
+# 10 cm pool needs it), whose 0.05 s sees the bed on the floor and the flyers rise (2 s on 2 cores);
+# the default size is the scene's 10,000
+QUICK_BODIES = {"many_bodies": 64}
 
 
 def case_builtin_rest(s: Settings, name: str) -> dict:
@@ -664,5 +670,8 @@ def case_builtin_rest(s: Settings, name: str) -> dict:
     overrides = {"spacing": QUICK_SPACING[name]} if s.quick and name in QUICK_SPACING else {}
     if s.quick and name in QUICK_FRAME_DT:
         overrides["frame_dt"] = QUICK_FRAME_DT[name]
-    world = scene_world(name, s, **overrides)
-    return Probe(world, s).run(QUICK_DURATION.get(name, 1.0) if s.quick else 10.0).figures()
+    if s.quick and name in QUICK_BODIES:
+        world = World(many_bodies.scene(QUICK_BODIES[name], **overrides).finalize(s.device))
+    else:
+        world = scene_world(name, s, **overrides)
+    return Probe(world, s).run(QUICK_DURATION.get(name, 1.0) if s.quick else DURATION.get(name, 10.0)).figures()

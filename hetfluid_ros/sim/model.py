@@ -54,7 +54,7 @@ class ModelBuilder:
     _static_solids: list = field(default_factory=list)  # oriented boxes the lattice walls fill (sampling.Solid)
     _static_solid_of: list = field(default_factory=list)  # per item: solid index of each sample (-1: none)
     statics: list = field(default_factory=list)
-    bodies: list = field(default_factory=list)  # rigid.BodySpec, added to the World at start
+    bodies: dict = field(default_factory=dict)  # name -> rigid.BodySpec, added to the World at start
     probes: list = field(default_factory=list)  # probes.PressureProbe
     gauges: list = field(default_factory=list)  # probes.HeightGauge
     domain: tuple | None = None  # (lo, hi) [m]: fluid leaving this box is removed (see set_domain)
@@ -158,7 +158,8 @@ class ModelBuilder:
 
         if not isinstance(spec, BodySpec):
             raise ValueError(f"add_body: expected a BodySpec, got {type(spec).__name__}")
-        self.bodies = [b for b in self.bodies if b.name != spec.name] + [spec]
+        self.bodies.pop(spec.name, None)  # a replaced body moves to the end, as the World adds them
+        self.bodies[spec.name] = spec
 
     # -- sensors ------------------------------------------------------------------------------
     def add_pressure_probe(self, name, position, radius=None) -> None:
@@ -206,8 +207,8 @@ class Model:
         vel = np.concatenate(builder.fluid_velocities) if builder.fluid_velocities else np.zeros((0, 3))
         pts = np.concatenate(builder._static_points) if builder._static_points else np.zeros((0, 3))
         # device data lives in a frame at `origin` (float64, world frame [m]); the World converts at its API
-        self.origin = scene_origin([fluid, pts, np.array([b.position for b in builder.bodies]).reshape(-1, 3)],
-                                   cfg.spacing)
+        body_positions = np.array([b.position for b in builder.bodies.values()]).reshape(-1, 3)
+        self.origin = scene_origin([fluid, pts, body_positions], cfg.spacing)
         fluid, pts = fluid - self.origin, pts - self.origin
         # local frame, float32 as the device positions are compared against it
         self.domain = None if builder.domain is None else tuple(np.float32(v - self.origin) for v in builder.domain)
@@ -226,7 +227,8 @@ class Model:
         self.lowest_height = float(heights.min()) if self._has_floor else 0.0
         self.expected_speed = max([self.expected_speed_of(fluid, vel)] +
                                   [self.expected_speed_of(np.array([b.position]) - self.origin,
-                                                          np.array([b.linear_velocity])) for b in builder.bodies])
+                                                          np.array([b.linear_velocity]))
+                                   for b in builder.bodies.values()])
         self.eos = EOS_TAIT if cfg.eos == "tait" else EOS_MUELLER
         if self.eos == EOS_MUELLER:
             self.sound_speed = math.sqrt(cfg.mueller_stiffness)  # the user's k fixes it
@@ -238,7 +240,7 @@ class Model:
 
         self.statics = list(builder.statics)
         self.probes, self.gauges = tuple(builder.probes), tuple(builder.gauges)
-        self.initial_bodies = tuple(builder.bodies)  # world frame
+        self.initial_bodies = tuple(builder.bodies.values())  # world frame
         self.boundary_positions_host = pts  # local frame
         self.boundary_count = len(pts)
         with wp.ScopedDevice(self.device):

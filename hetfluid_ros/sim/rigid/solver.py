@@ -4,13 +4,14 @@ Once per window of substeps (:meth:`RigidSolver.begin_frame`; the World makes a 
 fluid CFL step by default) the CPU broad phase flags the dynamic bodies that may touch the
 fluid, another body or static geometry during the window (world AABB of each body's oriented
 box, widened by 1.5x its free-flight travel over the window; the fluid occupancy padded by
-h + dx/2 plus 1.5x the fluid's travel; static contact points grouped into 2h cubes). Only
-flagged ("active") bodies go through the narrow phase: their spheres (and, for the 'boundary'
-coupling, fluid samples) are hashed every contact substep, then the segmented force/torque
-reduction and the float64 integration kernel. The other awake bodies fly free: their poses ride
-along behind the active ones on the device, and :meth:`integrate_free` integrates them in one
-launch queued behind the window's substeps (the same step arithmetic with zero force; no numpy
-on the launch thread, no extra transfers). ``broad_phase='gpu_all'`` makes every awake body
+h + dx/2 plus 1.5x the fluid's travel; each static solid by its AABB, the other static contact
+points grouped into 2h cubes). Only flagged ("active") bodies go through the narrow phase: their
+spheres (and, for the 'boundary' coupling, fluid samples) are hashed every contact substep, then
+the segmented force/torque reduction and the float64 integration kernel. The other awake
+bodies fly free: their poses ride along behind the active ones on the device, and
+:meth:`integrate_free` integrates them in one launch queued behind the window's substeps (the
+same step arithmetic with zero force; no numpy on the launch thread, no extra transfers).
+``broad_phase='gpu_all'`` makes every awake body
 active; the trajectories are the same because a free body gets exactly zero contact force.
 
 Contact stiffness and step follow the body speeds (:meth:`RigidSolver.contact_stiffness`):
@@ -65,7 +66,7 @@ from .sleep import islands_to_sleep, wake_islands
 from .spawn import StaticClearance, overlapping_bodies
 from .spec import BodySpec
 
-STATIC_BOX_CELLS = 2.0  # static AABBs: contact points grouped in cubes of this many kernel radii
+STATIC_BOX_CELLS = 2.0  # static AABBs: the contact points no solid covers, in cubes of this many kernel radii
 MIN_SPEED_LIMIT = 1000.0  # [m/s] a body faster than max(this, model.max_speed) counts as diverged
 IMPACT_OVERLAP = 0.5  # an impact at the body's current speed stops within this [sphere radii]
 SUBSTEP_TRAVEL = 0.25  # no sphere of a touching body moves more than this per contact substep [radii]
@@ -299,7 +300,7 @@ class RigidSolver:
         """Static contact geometry: the model's solids (planes, tanks, boxes as oriented boxes,
         touched exactly, :func:`..contact.solid_partner`), plus contact points for what has no
         solid: mesh samples (radius dx/2) and static bodies' spheres. The broad phase's static
-        boxes group every sample, so they cover the solids' surfaces too."""
+        boxes are each solid's AABB plus cubes of those contact points."""
         m = self.model
         self.solids = (m.solid_center, m.solid_axes, m.solid_half)
         no_solid = m.sample_solid.numpy() < 0 if m.boundary_count else np.zeros(0, bool)
@@ -325,7 +326,11 @@ class RigidSolver:
             self.static_hash = SpatialHash(m.h, self.device)
             self.static_hash.build(self.static_x)
         self.static_reach = float(radius[contact].max(initial=0.0))
-        self.static_lo, self.static_hi = _static_boxes(points, radius, STATIC_BOX_CELLS * m.h)
+        # broad-phase boxes: one per solid (it is touched exactly), cubes of the other contact points
+        # (a 7 x 3.6 m floor is ~4,000 cubes, one box as a solid; the static query costs per box)
+        cubes_lo, cubes_hi = _static_boxes(points[contact], radius[contact], STATIC_BOX_CELLS * m.h)
+        solids_lo, solids_hi = _solid_boxes(m)
+        self.static_lo, self.static_hi = np.concatenate([solids_lo, cubes_lo]), np.concatenate([solids_hi, cubes_hi])
         extra = np.concatenate(samples) if samples else np.zeros((0, 3))
         self.fluid_boundary = BoundarySet.extended(m, extra, np.full(len(extra), m.particle_mass),
                                                    np.ones(len(extra)))
@@ -823,6 +828,16 @@ def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
         return np.zeros(0, np.int64)
     shift = np.repeat(np.asarray(starts, np.int64) - (np.cumsum(counts) - counts), counts)
     return np.arange(total, dtype=np.int64) + shift
+
+
+def _solid_boxes(model) -> tuple:
+    """AABBs [m] (local frame) of the model's static solids (oriented boxes): (m, 3), (m, 3)."""
+    if model.solid_center.shape[0] == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    center = model.solid_center.numpy().astype(np.float64)
+    axes = np.abs(model.solid_axes.numpy().astype(np.float64))  # rows: the box's local axes in world axes
+    reach = np.einsum("kij,ki->kj", axes, model.solid_half.numpy().astype(np.float64))
+    return center - reach, center + reach
 
 
 def _static_boxes(points: np.ndarray, radius: np.ndarray, cell: float) -> tuple:

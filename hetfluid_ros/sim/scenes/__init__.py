@@ -30,7 +30,8 @@ from . import containment
 MAX_COORDINATE = 1e6
 """[m] Farthest accepted position on any axis (device positions are float32: their step there is 6 cm)."""
 BUILTIN_SCENES = ("hydrostatic", "dam_break", "demo", "floating_box", "bounce", "teapot_rain", "momentum", "stack",
-                  "impact_pressure")
+                  "impact_pressure", "many_bodies")
+GENERATED_SCENES = ("many_bodies",)  # built-ins made by code (sized; see .many_bodies), not read from YAML
 
 
 class SceneError(ValueError):
@@ -97,6 +98,11 @@ def load_scene(name_or_path: str, overrides: Mapping[str, Any] | None = None, bu
 
     ``budget`` (default ``Budget()``) limits its particles and bodies (SceneError past it).
     """
+    if name_or_path in GENERATED_SCENES:
+        from . import many_bodies
+
+        root = resources.files(__package__)
+        return parse_scene(many_bodies.scene_data(), f"builtin:{name_or_path}", Path(str(root)), overrides, budget)
     if name_or_path in BUILTIN_SCENES:
         root = resources.files(__package__)
         text = root.joinpath(f"{name_or_path}.yaml").read_text()
