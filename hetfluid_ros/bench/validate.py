@@ -49,26 +49,31 @@ def run_column(device: str, quick: bool, eos: str = "tait", settle_time: float |
     frames = max(1, round(duration / world.model.config.frame_dt))
     averaged = max(1, round(min(AVERAGE_TIME, 0.25 * duration) / world.model.config.frame_dt))
     tank = {"lo": scene.static[0]["lo"], "hi": scene.static[0]["hi"]}
-    p_sum, rho_sum, floor_sum = 0.0, 0.0, 0.0
+    p_sum, rho_sum, load_sum = 0.0, 0.0, np.zeros(2)
     bar = Progress(f"hydrostatic/{eos}", frames, enabled=progress)
     for f in range(frames):
         stats = world.step_frame()
         if f >= frames - averaged:
-            floor_sum += floor_force(world, tank)  # first: it refreshes the fields at the frame's end
+            load_sum += vertical_loads(world, tank)  # first: it refreshes the fields at the frame's end
             p_sum, rho_sum = p_sum + world.pressures().astype(np.float64), rho_sum + world.densities().astype(np.float64)
         bar.update(f"t={stats.time:.2f}s vmax={stats.max_speed:.3f}m/s")
     bar.close()
-    return world, dict(tank, p_mean=p_sum / averaged, rho_mean=rho_sum / averaged, floor_force=floor_sum / averaged)
+    floor, total = load_sum / averaged
+    return world, dict(tank, p_mean=p_sum / averaged, rho_mean=rho_sum / averaged, floor_force=floor,
+                       tank_load=total)
 
 
-def floor_force(world: World, tank: dict) -> float:
-    """Vertical force [N] of the fluid on the tank floor: the samples below the inner floor within
-    the tank's footprint (the edge columns outside it belong to the side walls, which carry no
-    net vertical load)."""
+def vertical_loads(world: World, tank: dict) -> np.ndarray:
+    """(floor, whole tank): vertical force [N] of the fluid on the tank floor, the samples below the
+    inner floor within the tank's footprint (the edge columns outside it belong to the side walls),
+    and on every sample of the scene (the tank: what a scale under it reads). The side walls
+    carry part of the weight of the fluid within h of them: their samples carry the fluid's
+    pressure, which grows with depth (see sim/boundary.py)."""
     lo, hi = tank["lo"], tank["hi"]
     xb = world.model.boundary_positions_host
     floor = (xb[:, 2] < lo[2]) & np.all((xb[:, :2] > lo[:2]) & (xb[:, :2] < hi[:2]), axis=1)
-    return float(-world.boundary_forces()[floor, 2].sum())
+    fz = world.boundary_forces()[:, 2]
+    return np.array([-fz[floor].sum(), -fz.sum()])
 
 
 def hydrostatic_profile(depth: np.ndarray, rho0: float, eos: str, stiffness: float | None = None,
@@ -101,11 +106,10 @@ def hydrostatic_figures(world: World, tank: dict) -> dict:
     out = column_figures(x, rho, p, tank, m.config.spacing, m.h, m.particle_mass, m.rest_density, eos, stiffness,
                          m.config.tait_gamma)
     weight = world.state.count * m.particle_mass * float(np.linalg.norm(m.config.gravity))
-    on_floor = tank.get("floor_force", None)
-    on_floor = floor_force(world, tank) if on_floor is None else on_floor
+    on_floor, on_tank = (tank["floor_force"], tank["tank_load"]) if "floor_force" in tank else vertical_loads(world, tank)
     out.update(particles=int(world.state.count), spacing=float(m.config.spacing),
                floor_force_error=float(abs(on_floor - weight) / weight), floor_force_N=float(on_floor),
-               weight_N=float(weight))
+               tank_load_error=float(abs(on_tank - weight) / weight), weight_N=float(weight))
     return out
 
 

@@ -1,4 +1,18 @@
-"""Static boundary handling after Akinci et al. 2012: boundary volumes and fluid->wall forces."""
+"""Static boundary handling: Akinci et al. 2012 boundary volumes, wall pressure, fluid->wall forces.
+
+A lattice wall is frozen fluid: its samples sit on the fluid's rest lattice with the particle
+mass as their volume psi, so they complete the density of fluid next to them. Each such sample
+also has a density of its own, the same kernel sum over the wall's samples (constant) and the
+fluid within h, and the pressure of that density through the fluid's EOS (never below zero).
+The pair force then carries both pressures, (p_i/rho_i^2 + p_b/rho_b^2), like a fluid pair, so
+a wall layer supports the fluid next to it as a fluid layer would. It is the derivative of the
+wall's own internal energy psi_b e(rho_b), so the pressure force stays conservative (a mirrored
+p_b = p_i is not: a resting column boils, measured KE 150x the settled one). Akinci's single
+term (p_b = 0, eq. 10) pushes with half of the needed pressure and let the first fluid layer sink
+onto the hard margin of :func:`enforce_walls`. Mesh samples (Akinci volumes, not on a lattice)
+and moving body samples keep the single term, and so does every sample unless the config's
+``wall_pressure`` is 'lattice' (its cost: walls are elastic, see docs/pressure.md).
+"""
 
 from __future__ import annotations
 
@@ -32,20 +46,23 @@ def wall_contact_accel(r: wp.vec3, dist: float, v_rel: wp.vec3, contact_range: f
 
 
 @wp.func
-def boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float, v_rel: wp.vec3, psi_b: float,
-                        friction_b: float, mass: float, mu: float, h: float, grad_correction: float,
-                        contact_range: float, contact_k: float, contact_c: float):
+def boundary_pair_force(r: wp.vec3, dist: float, rho_i: float, p_i: float, rho_b: float, p_b: float,
+                        v_rel: wp.vec3, psi_b: float, friction_b: float, mass: float, mu: float, h: float,
+                        grad_correction: float, contact_range: float, contact_k: float, contact_c: float):
     """Force [N] on fluid particle i from boundary sample b (static or moving); r = x_i - x_b,
-    v_rel = v_i - v_b. The sample receives exactly minus this.
+    v_rel = v_i - v_b, rho_b and p_b the sample's density and pressure (p_b = 0: Akinci 2012
+    eq. 10). The sample receives exactly minus this.
 
-    Pressure: Akinci 2012 eq. 10, -m psi_b p_i/rho_i^2 gradW (the "full mirror" 2 p_i/rho_i^2 of a
-    frozen-fluid wall grows unstable next to walls; measured); viscosity scaled by the sample's
-    friction; the short-range contact spring for isolated particles.
+    Pressure: -m psi_b (p_i/rho_i^2 + p_b/rho_b^2) gradW (see the module docstring); viscosity
+    scaled by the sample's friction; the short-range contact spring for isolated particles.
     """
     if dist >= h or dist <= 0.0:
         return wp.vec3(0.0)
     inv_r2 = 1.0 / (rho_i * rho_i)
-    f = -(grad_correction * mass * psi_b * p_i * inv_r2) * spiky_grad(r, dist, h)
+    grad = spiky_grad(r, dist, h)
+    f = -(grad_correction * mass * psi_b * p_i * inv_r2) * grad
+    if p_b > 0.0:  # a separate term: without wall pressure the force is bit-identical to Akinci's
+        f -= (grad_correction * mass * psi_b * p_b / (rho_b * rho_b)) * grad
     f -= (mass * mu * friction_b * psi_b * inv_r2 * viscosity_laplacian(dist, h)) * v_rel
     f += mass * wall_contact_accel(r, dist, v_rel, contact_range, contact_k, contact_c)
     return f
@@ -75,34 +92,66 @@ def akinci_psi(table: SpatialHash, positions: wp.array, rest_density: float, h: 
     return psi
 
 
+NO_WALL_PRESSURE = wp.constant(-1.0)  # wall_self_density of a sample that carries no pressure (Akinci's single term)
+
+
+@wp.kernel
+def compute_wall_self_density(grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                              lattice: wp.array(dtype=int), h: float, density_scale: float,
+                              out: wp.array(dtype=float)):
+    b = wp.tid()
+    if lattice[b] == 0:
+        out[b] = NO_WALL_PRESSURE
+        return
+    x = xb[b]
+    rho = float(0.0)
+    q = wp.hash_grid_query(grid, x, h)
+    k = int(0)
+    while wp.hash_grid_query_next(q, k):
+        rho += psi[k] * spiky(wp.length_sq(x - xb[k]), h)
+    out[b] = density_scale * rho
+
+
+def wall_self_density(table: SpatialHash, positions: wp.array, psi: wp.array, lattice: wp.array, h: float,
+                      density_scale: float) -> wp.array:
+    """Per sample, the density [kg/m^3] its wall's own samples give it (constant: walls are static);
+    NO_WALL_PRESSURE for samples off a lattice (``lattice`` 0)."""
+    out = wp.zeros(positions.shape[0], dtype=float, device=positions.device)
+    if positions.shape[0]:
+        wp.launch(compute_wall_self_density, positions.shape[0], [table.id, positions, psi, lattice, h,
+                                                                   density_scale, out], device=positions.device)
+    return out
+
+
 @wp.func
 def fluid_force_on_sample(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                          rho: wp.array(dtype=float), p: wp.array(dtype=float), xb: wp.vec3, psi_b: float,
-                          friction_b: float, mass: float, mu: float, h: float, grad_correction: float,
-                          contact_range: float, contact_k: float, contact_c: float):
-    """Force [N] a static boundary sample at xb receives from the fluid: exactly minus what the
-    fluid gets from it."""
+                          rho: wp.array(dtype=float), p: wp.array(dtype=float), xb: wp.vec3, rho_b: float,
+                          p_b: float, psi_b: float, friction_b: float, mass: float, mu: float, h: float,
+                          grad_correction: float, contact_range: float, contact_k: float, contact_c: float):
+    """Force [N] a static boundary sample at xb (density rho_b, pressure p_b) receives from the
+    fluid: exactly minus what the fluid gets from it."""
     f = wp.vec3(0.0)
     q = wp.hash_grid_query(fluid_grid, xb, h)
     i = int(0)
     while wp.hash_grid_query_next(q, i):
         r = x[i] - xb
-        f -= boundary_pair_force(r, wp.length(r), rho[i], p[i], v[i], psi_b, friction_b, mass, mu, h,
-                                 grad_correction, contact_range, contact_k, contact_c)
+        f -= boundary_pair_force(r, wp.length(r), rho[i], p[i], rho_b, p_b, v[i], psi_b, friction_b, mass, mu,
+                                 h, grad_correction, contact_range, contact_k, contact_c)
     return f
 
 
 @wp.kernel
 def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                             rho: wp.array(dtype=float), p: wp.array(dtype=float),
-                            xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                            xb: wp.array(dtype=wp.vec3), wall_rho: wp.array(dtype=float),
+                            wall_p: wp.array(dtype=float), psi: wp.array(dtype=float),
                             friction: wp.array(dtype=float), mass: float, mu: float, h: float,
                             grad_correction: float, contact_range: float, contact_k: float, contact_c: float,
                             force: wp.array(dtype=wp.vec3)):
     """Force each boundary sample receives from the fluid (:func:`fluid_force_on_sample`)."""
     b = wp.tid()
-    force[b] = fluid_force_on_sample(fluid_grid, x, v, rho, p, xb[b], psi[b], friction[b], mass, mu, h,
-                                     grad_correction, contact_range, contact_k, contact_c)
+    force[b] = fluid_force_on_sample(fluid_grid, x, v, rho, p, xb[b], wall_rho[b], wall_p[b], psi[b], friction[b],
+                                     mass, mu, h, grad_correction, contact_range, contact_k, contact_c)
 
 
 WALL_MARGIN = 0.25  # [spacings] fluid never comes closer than this to a wall face (rest: 0.5)
@@ -160,15 +209,21 @@ class BoundarySet:
     positions: wp.array vec3 [m], shape (nb,); psi: boundary volumes as masses [kg], shape (nb,);
     friction: viscosity multiplier per sample, shape (nb,); table: static :class:`SpatialHash`;
     sample_solid ((nb,) int): the solid box each sample fills, for :func:`enforce_walls` (-1: no
-    hard constraint, e.g. mesh samples); solid_center, solid_axes, solid_half: those boxes.
+    hard constraint, e.g. mesh samples); solid_center, solid_axes, solid_half: those boxes;
+    self_density: (nb,) [kg/m^3] of :func:`wall_self_density`. The fluid sets ``rho`` [kg/m^3] and
+    ``p`` [Pa], shape (nb,), each evaluation (the wall pressure, see the module docstring).
     The model's own samples come first, so ``model.static_samples(name)`` slices stay valid.
     """
 
     def __init__(self, positions: wp.array, psi: wp.array, friction: wp.array, table: SpatialHash,
-                 sample_solid: wp.array, solids: tuple):
+                 sample_solid: wp.array, solids: tuple, self_density: wp.array, rest_density: float):
         self.positions, self.psi, self.friction, self.table = positions, psi, friction, table
         self.sample_solid = sample_solid
         self.solid_center, self.solid_axes, self.solid_half = solids
+        self.self_density = self_density
+        # at rest until a solver sets them (DFSPH never does: its walls keep the single term)
+        self.rho = wp.full(self.count, rest_density, dtype=float, device=positions.device)
+        self.p = wp.zeros(self.count, dtype=float, device=positions.device)
 
     @property
     def count(self) -> int:
@@ -177,7 +232,8 @@ class BoundarySet:
     @classmethod
     def from_model(cls, model) -> "BoundarySet":
         return cls(model.boundary_positions, model.boundary_psi, model.boundary_friction, model.static_hash,
-                   model.sample_solid, (model.solid_center, model.solid_axes, model.solid_half))
+                   model.sample_solid, (model.solid_center, model.solid_axes, model.solid_half),
+                   model.boundary_self_density, model.rest_density)
 
     @classmethod
     def extended(cls, model, points, psi, friction) -> "BoundarySet":
@@ -195,8 +251,12 @@ class BoundarySet:
             positions = wp.array(pos.astype(np.float32), dtype=wp.vec3)
             table = SpatialHash(model.h, device)
             table.build(positions)
-            return cls(positions, wp.array(psi_all.astype(np.float32), dtype=float),
-                       wp.array(fr.astype(np.float32), dtype=float), table,
+            psi_d = wp.array(psi_all.astype(np.float32), dtype=float)
+            pressured = np.full(len(points), model.config.wall_pressure == "lattice")
+            lattice = wp.array(np.concatenate([model.boundary_lattice, pressured]).astype(np.int32), dtype=int)
+            return cls(positions, psi_d, wp.array(fr.astype(np.float32), dtype=float), table,
                        wp.array(np.concatenate([model.sample_solid.numpy(), np.full(len(points), -1, np.int32)]),
                                 dtype=int),
-                       (model.solid_center, model.solid_axes, model.solid_half))
+                       (model.solid_center, model.solid_axes, model.solid_half),
+                       wall_self_density(table, positions, psi_d, lattice, model.h, model.density_scale),
+                       model.rest_density)

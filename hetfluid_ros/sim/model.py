@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from . import sampling
-from .boundary import akinci_psi
+from .boundary import akinci_psi, wall_self_density
 from .config import SolverConfig
 from .hashing import SpatialHash
 from .kernels import density_scale, lattice_spiky_moment
@@ -254,6 +254,12 @@ class Model:
             psi = akinci_psi(self.static_hash, self.boundary_positions, self.rest_density, self.h, self.density_scale)
             psi = np.where(lattice, self.particle_mass, psi.numpy())
             self.boundary_psi = wp.array(psi.astype(np.float32), dtype=float)
+            # host (nb,): the samples that carry a wall pressure (on a lattice, psi = m; wall_pressure 'lattice')
+            self.boundary_lattice = lattice.astype(bool) & (cfg.wall_pressure == "lattice")
+            self.boundary_self_density = wall_self_density(self.static_hash, self.boundary_positions,
+                                                           self.boundary_psi,
+                                                           wp.array(self.boundary_lattice.astype(np.int32), dtype=int),
+                                                           self.h, self.density_scale)
             solids = builder._static_solids
             self.sample_solid = wp.array(_stack(builder._static_solid_of, (0,)).astype(np.int32), dtype=int)
             self.solid_center = wp.array(np.array([c - self.origin for c, _, _ in solids], np.float32).reshape(-1, 3),
