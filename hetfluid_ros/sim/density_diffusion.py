@@ -35,6 +35,7 @@ from __future__ import annotations
 import warp as wp
 
 from .kernels import spiky, spiky_grad
+from .neighbors import NeighborRows, neighbor
 
 SINGULAR_DET = 0.05  # det of the renormalisation matrix (identity in a full neighbourhood) below which it is singular
 FULL_SUPPORT = 0.97  # kernel-sum density / rho0 above which a neighbourhood counts as full
@@ -42,8 +43,8 @@ FULL_SUPPORT = 0.97  # kernel-sum density / rho0 above which a neighbourhood cou
 
 @wp.kernel
 def continuity_fields(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                      static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                      has_static: int, mass: float, h: float, density_scale: float, rho0: float,
+                      nbrs: NeighborRows, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                      mass: float, h: float, density_scale: float, rho0: float,
                       kernel_rho: wp.array(dtype=float), grad_rho: wp.array(dtype=wp.vec3),
                       near_wall: wp.array(dtype=int)):
     """Per fluid particle: the kernel-sum density [kg/m^3] (who has neighbours, and the fresh-state
@@ -55,25 +56,23 @@ def continuity_fields(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp
     s = float(0.0)
     grad = wp.vec3(0.0)
     m = wp.mat33(0.0)
-    q = wp.hash_grid_query(fluid_grid, xi, h)
-    j = int(0)
-    while wp.hash_grid_query_next(q, j):
+    nf = nbrs.fluid_count[tid]
+    for k in range(nf):
+        j = neighbor(nbrs, tid, k)
         r = xi - x[j]
         r2 = wp.length_sq(r)
         s += mass * spiky(r2, h)
-        if j != i and r2 < h * h:
+        if j != i:
             g = spiky_grad(r, wp.sqrt(r2), h) * (mass / rho[j])
             grad += (rho[j] - rhoi) * g
             m += wp.outer(g, -r)
     wall = int(0)
-    if has_static:
-        qb = wp.hash_grid_query(static_grid, xi, h)
-        b = int(0)
-        while wp.hash_grid_query_next(qb, b):
-            w = spiky(wp.length_sq(xi - xb[b]), h)
-            s += psi[b] * w
-            if w > 0.0:
-                wall = 1
+    for k in range(nf, nbrs.total_count[tid]):
+        b = neighbor(nbrs, tid, k)
+        w = spiky(wp.length_sq(xi - xb[b]), h)
+        s += psi[b] * w
+        if w > 0.0:
+            wall = 1
     kernel_rho[i] = density_scale * s
     near_wall[i] = wall
     # renormalise only a full neighbourhood: in a splash sheet or at a free surface L_i is near
@@ -89,8 +88,8 @@ def continuity_fields(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp
 @wp.kernel
 def continuity_rate(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                     rho: wp.array(dtype=float), grad_rho: wp.array(dtype=wp.vec3), near_wall: wp.array(dtype=int),
-                    static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                    has_static: int, mass: float, h: float, density_scale: float, diffusion: float,
+                    nbrs: NeighborRows, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                    mass: float, h: float, density_scale: float, diffusion: float,
                     drho: wp.array(dtype=float)):
     """Add d rho / dt [kg/m^3/s] of fluid and static walls to ``drho``; ``diffusion`` = delta h c0 [m^2/s].
 
@@ -105,24 +104,22 @@ def continuity_rate(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v: wp.arr
     gi = grad_rho[i]
     flux = float(0.0)
     diff = float(0.0)
-    q = wp.hash_grid_query(fluid_grid, xi, h)
-    j = int(0)
-    while wp.hash_grid_query_next(q, j):
+    nf = nbrs.fluid_count[tid]
+    for k in range(nf):
+        j = neighbor(nbrs, tid, k)
         if j != i:
             r = xi - x[j]
             r2 = wp.length_sq(r)
-            if r2 < h * h and r2 > 0.0:
+            if r2 > 0.0:
                 g = spiky_grad(r, wp.sqrt(r2), h)
                 flux += mass * wp.dot(vi - v[j], g)
                 if near_wall[i] == 0 and near_wall[j] == 0:
                     psi_ij = (2.0 * (rho[j] - rhoi) / r2) * (-r) - (gi + grad_rho[j])
                     diff += (mass / rho[j]) * wp.dot(psi_ij, g)
-    if has_static:
-        qb = wp.hash_grid_query(static_grid, xi, h)
-        b = int(0)
-        while wp.hash_grid_query_next(qb, b):
-            r = xi - xb[b]
-            flux += psi[b] * wp.dot(vi, spiky_grad(r, wp.length(r), h))
+    for k in range(nf, nbrs.total_count[tid]):
+        b = neighbor(nbrs, tid, k)
+        r = xi - xb[b]
+        flux += psi[b] * wp.dot(vi, spiky_grad(r, wp.length(r), h))
     drho[i] = drho[i] + density_scale * flux + diffusion * diff
 
 

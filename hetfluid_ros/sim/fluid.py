@@ -335,10 +335,8 @@ class FluidSolver:
         bnd = self.boundary
         self.fluid_hash.build(state.x)
         self.neighbors.build(self.fluid_hash, state.x, bnd, self.launches)
-        static_id = bnd.table.id if bnd.count else self.fluid_hash.id
-        has_static = 1 if bnd.count else 0
         if self.continuity:
-            self._continuity_density(state, static_id, has_static)
+            self._continuity_density(state)
         else:
             self.launches.launch("compute_density", compute_density, n, [self.fluid_hash.id, state.x,
                                  self.neighbors.rows, bnd.positions, bnd.psi, m.particle_mass, m.h, m.density_scale,
@@ -361,7 +359,7 @@ class FluidSolver:
         if hooks is not None:
             hooks.fluid_accel(self, state)
 
-    def _continuity_density(self, state: State, static_id, has_static: int) -> None:
+    def _continuity_density(self, state: State) -> None:
         """delta-SPH: pressure from the state's density and its rate d rho/dt (see :mod:`.density_diffusion`);
         a fresh state first starts from the kernel sum, at least rho0."""
         m, cfg, bnd, n = self.model, self.model.config, self.boundary, state.count
@@ -378,8 +376,8 @@ class FluidSolver:
                                  self.kernel_rho, state.p])
             self.launches.launch("start_density", start_density, n, [self.kernel_rho, m.rest_density, state.rho])
             self._fresh_state = state
-        wp.launch(continuity_fields, n, [self.fluid_hash.id, state.x, state.rho, static_id, bnd.positions, bnd.psi,
-                                         has_static, m.particle_mass, m.h, m.density_scale, m.rest_density,
+        wp.launch(continuity_fields, n, [self.fluid_hash.id, state.x, state.rho, self.neighbors.rows, bnd.positions,
+                                         bnd.psi, m.particle_mass, m.h, m.density_scale, m.rest_density,
                                          self.kernel_rho, self.grad_rho, self.near_wall], device=m.device)
         wp.launch(pressure_from_density, n, [state.rho, m.rest_density, m.eos, self.stiffness, cfg.tait_gamma,
                                              1 if self.clamp_pressure else 0, state.p], device=m.device)
@@ -395,10 +393,10 @@ class FluidSolver:
             v = self.v_next
         else:
             v = state.v
-        static_id = bnd.table.id if bnd.count else self.fluid_hash.id
         diffusion = cfg.density_diffusion * m.h * self.sound_speed
-        wp.launch(continuity_rate, n, [self.fluid_hash.id, state.x, v, state.rho, self.grad_rho, self.near_wall, static_id,
-                                       bnd.positions, bnd.psi, 1 if bnd.count else 0, m.particle_mass, m.h,
+        # the rows of this step's evaluate: the positions have not moved since
+        wp.launch(continuity_rate, n, [self.fluid_hash.id, state.x, v, state.rho, self.grad_rho, self.near_wall,
+                                       self.neighbors.rows, bnd.positions, bnd.psi, m.particle_mass, m.h,
                                        m.density_scale, diffusion, self.drho], device=m.device)
 
     def add_moving_density_rate(self, state: State, sample_grid, sample_x, sample_v, sample_psi) -> None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import warp as wp
 
 from .kernels import SPIKY_GRAD_FACTOR, spiky
+from .neighbors import NeighborRows, neighbor
 
 SHEPARD_FULL = 0.97  # kernel fill (sum_j V_j W_ij) from which the particle's own moment is used
 SHEPARD_NONE = 0.90  # ... and below which the lattice factor alone is
@@ -40,17 +41,17 @@ def moment_weight(dist: float, h: float):
 
 @wp.kernel
 def compute_gradient_correction(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                                static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
-                                has_static: int, mass: float, h: float, rho0: float, density_scale: float,
+                                nbrs: NeighborRows, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float),
+                                mass: float, h: float, rho0: float, density_scale: float,
                                 lattice_factor: float, out: wp.array(dtype=wp.mat33)):
     tid = wp.tid()
     i = wp.hash_grid_point_id(fluid_grid, tid)
     xi = x[i]
     moment = wp.mat33(0.0)
     fill = mass / rho[i] * spiky(0.0, h)
-    q = wp.hash_grid_query(fluid_grid, xi, h)
-    j = int(0)
-    while wp.hash_grid_query_next(q, j):
+    nf = nbrs.fluid_count[tid]
+    for k in range(nf):
+        j = neighbor(nbrs, tid, k)
         if j != i:
             r = xi - x[j]
             dist = wp.length(r)
@@ -58,16 +59,14 @@ def compute_gradient_correction(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3
                 vol = mass / rho[j]
                 moment += (vol * moment_weight(dist, h)) * wp.outer(r, r)
                 fill += vol * spiky(dist * dist, h)
-    if has_static:
-        qb = wp.hash_grid_query(static_grid, xi, h)
-        b = int(0)
-        while wp.hash_grid_query_next(qb, b):
-            r = xi - xb[b]
-            dist = wp.length(r)
-            if dist < h and dist > 0.0:
-                vol = psi[b] / rho0
-                moment += (vol * moment_weight(dist, h)) * wp.outer(r, r)
-                fill += vol * spiky(dist * dist, h)
+    for k in range(nf, nbrs.total_count[tid]):
+        b = neighbor(nbrs, tid, k)
+        r = xi - xb[b]
+        dist = wp.length(r)
+        if dist < h and dist > 0.0:
+            vol = psi[b] / rho0
+            moment += (vol * moment_weight(dist, h)) * wp.outer(r, r)
+            fill += vol * spiky(dist * dist, h)
     fill *= density_scale
     w = wp.clamp((fill - wp.static(SHEPARD_NONE)) / wp.static(SHEPARD_FULL - SHEPARD_NONE), 0.0, 1.0)
     lattice = lattice_factor * wp.identity(n=3, dtype=float)
@@ -80,7 +79,6 @@ def compute_gradient_correction(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3
 def gradient_corrections(solver, state, out: wp.array) -> None:
     """Fill ``out`` ((n,) mat33) with every fluid particle's correction L_i (after the density pass)."""
     m, bnd = solver.model, solver.boundary
-    static_id = bnd.table.id if bnd.count else solver.fluid_hash.id
     wp.launch(compute_gradient_correction, state.count,
-              [solver.fluid_hash.id, state.x, state.rho, static_id, bnd.positions, bnd.psi, 1 if bnd.count else 0,
-               m.particle_mass, m.h, m.rest_density, m.density_scale, m.gradient_correction, out], device=m.device)
+              [solver.fluid_hash.id, state.x, state.rho, solver.neighbors.rows, bnd.positions, bnd.psi, m.particle_mass,
+               m.h, m.rest_density, m.density_scale, m.gradient_correction, out], device=m.device)
