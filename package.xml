@@ -34,6 +34,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-trimesh-pip</exec_depend>
   <!-- no rosdep keys, so pip installs them (`pip install .`, or `make`): warp-lang (NVIDIA Warp),
+       numba (with llvmlite; the broad phase's multicore loops: Ubuntu's python3-numba is older than tested),
        mcap (with lz4), zstandard (MCAP chunk compression), charset-normalizer (trimesh's text-mesh sniffing) -->
 
   <test_depend>python3-pytest</test_depend>

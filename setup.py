@@ -25,6 +25,7 @@ setup(
     # installs the tested pins of constraints.txt
     install_requires=[
         "warp-lang>=1.19,<2",
+        "numba>=0.68,<1",  # the broad phase's multicore loops (sim/broadphase_kernels.py); brings llvmlite
         "numpy>=1.26,<3",  # 1.26: Ubuntu 24.04's, which a system ROS Jazzy is built against
         "trimesh>=5.0,<6",
         "charset-normalizer>=3.0,<4",  # trimesh sniffs text mesh files with it (else: a confusing ImportError)

@@ -5,6 +5,7 @@ Coordinates are rounded to multiples of 1/8 in most scenes so that exact touchin
 often and is representable exactly in float64.
 """
 
+import numba
 import numpy as np
 import pytest
 
@@ -51,19 +52,15 @@ def run_scene(rng, n=300, m=12):
 
 
 # -- body-body pairs --------------------------------------------------------------------------
-@pytest.mark.parametrize("grid_min", [2, None])  # 2: the grid path at every size; None: the default switch
 @pytest.mark.parametrize("seed", range(6))
-def test_body_pairs_match_brute_force(seed, grid_min, monkeypatch):
-    if grid_min is not None:
-        monkeypatch.setattr(broadphase, "_GRID_MIN_BODIES", grid_min)
+def test_body_pairs_match_brute_force(seed):
     rng = np.random.default_rng(seed)
     lo, hi = random_boxes(rng, int(rng.integers(2, 500)), large_fraction=[0.0, 0.02, 0.3][seed % 3])
     np.testing.assert_array_equal(body_pairs(lo, hi), brute_pairs(lo, hi))
 
 
-def test_body_pairs_with_many_large_bodies_and_points(monkeypatch):
-    """Half the bodies are 10x larger and some have zero extent: the large-body sweep path."""
-    monkeypatch.setattr(broadphase, "_GRID_MIN_BODIES", 2)
+def test_body_pairs_with_many_large_bodies_and_points():
+    """Half the bodies are 10x larger and some have zero extent: the large-body path."""
     rng = np.random.default_rng(7)
     lo, hi = random_boxes(rng, 400, size=0.3, large_fraction=0.5)
     hi[:40] = lo[:40]
@@ -80,9 +77,8 @@ def test_touching_faces_edges_and_corners_overlap():
     assert (1, 4) not in pairs  # 1e-12 gap
 
 
-def test_far_apart_clusters_and_huge_coordinates(monkeypatch):
+def test_far_apart_clusters_and_huge_coordinates():
     """Bodies a million metres apart: the wrapped grid table must not invent or lose pairs."""
-    monkeypatch.setattr(broadphase, "_GRID_MIN_BODIES", 2)
     rng = np.random.default_rng(3)
     lo, hi = random_boxes(rng, 200)
     lo[100:] += 1e6
@@ -175,14 +171,16 @@ def test_empty_fluid_overlaps_nothing():
 
 
 # -- the broad phase --------------------------------------------------------------------------
+@pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("seed", range(3))
-def test_run_flags_match_brute_force(seed):
+def test_run_flags_match_brute_force(seed, threads, monkeypatch):
+    monkeypatch.setattr(broadphase, "MIN_BODIES_PER_THREAD", 1)  # 300 bodies: both threads really run
     rng = np.random.default_rng(100 + seed)
     lo, hi, static_lo, static_hi, particles, counts = run_scene(rng)
     fluid = FluidOccupancy.from_positions(particles, 0.6, padding=0.1)
     margin = 0.05
-    with BroadPhase(threads=1, margin=margin) as broad_phase:
-        result = broad_phase.run(lo, hi, fluid, static_lo, static_hi, counts)
+    result = BroadPhase(threads=threads, margin=margin).run(lo, hi, fluid, static_lo, static_hi, counts)
+    assert result.threads == min(threads, numba.config.NUMBA_NUM_THREADS)
     wide_lo, wide_hi = lo - margin, hi + margin
     pairs = brute_pairs(wide_lo, wide_hi)
     in_pair = np.zeros(len(lo), dtype=bool)
@@ -211,21 +209,28 @@ def test_compaction_arrays_are_consistent():
 
 
 def test_results_do_not_depend_on_thread_count():
-    """15,000 bodies: enough for every thread count below to split the work (2048 per thread)."""
+    """15,000 bodies, so that every thread gets thousands of them."""
     rng = np.random.default_rng(6)
     lo, hi = random_boxes(rng, 15000, spread=25.0, large_fraction=0.002)
     static_lo, static_hi = random_boxes(rng, 20, spread=25.0, size=10.0)
     counts = rng.integers(0, 80, len(lo))
     fluid = FluidOccupancy.from_positions(rng.uniform(-10.0, 5.0, (5000, 3)), 2.0)
-    results = []
-    for threads in (1, 2, 3, 7):
-        with BroadPhase(threads=threads, margin=0.02) as broad_phase:
-            results.append(broad_phase.run(lo, hi, fluid, static_lo, static_hi, counts))
+    results = [BroadPhase(threads=threads, margin=0.02).run(lo, hi, fluid, static_lo, static_hi, counts)
+               for threads in (1, 2)]
     assert len(results[0].pairs) > 100 and len(set(results[0].flags.tolist())) > 3
-    for other in results[1:]:
-        for field in ("flags", "active", "sphere_offset", "sphere_count", "pairs"):
-            np.testing.assert_array_equal(getattr(other, field), getattr(results[0], field))
-        assert other.total_active_spheres == results[0].total_active_spheres
+    assert [r.threads for r in results] == [1, min(2, numba.config.NUMBA_NUM_THREADS)]
+    for field in ("flags", "active", "sphere_offset", "sphere_count", "pairs"):
+        np.testing.assert_array_equal(getattr(results[1], field), getattr(results[0], field))
+    assert results[1].total_active_spheres == results[0].total_active_spheres
+
+
+def test_thread_count_defaults_to_every_core_and_is_capped():
+    cores = numba.config.NUMBA_NUM_THREADS
+    assert BroadPhase().threads == BroadPhase(threads=0).threads == cores
+    assert BroadPhase(threads=cores + 5).threads == cores
+    assert BroadPhase(threads=1).threads == 1
+    lo = np.arange(broadphase.MIN_BODIES_PER_THREAD * 2 - 1)[:, None] * np.full(3, 2.0)
+    assert BroadPhase().run(lo, lo + 1.0, None, None, None, np.ones(len(lo), int)).threads == 1  # too few to split
 
 
 def test_zero_bodies():
@@ -282,7 +287,7 @@ def test_bad_run_inputs_name_the_argument(field, value, message):
 
 
 @pytest.mark.parametrize("make, message", [
-    (lambda: BroadPhase(threads=0), "threads"),
+    (lambda: BroadPhase(threads=-1), "threads"),
     (lambda: BroadPhase(threads=1.5), "threads"),
     (lambda: BroadPhase(margin=-0.1), "margin"),
     (lambda: FluidOccupancy.from_positions(np.zeros((2, 3)), 0.0), "cell_size"),

@@ -10,7 +10,7 @@ REPO = Path(__file__).resolve().parents[1]
 NON_ROS = {
     "numpy": ("python3-numpy", "numpy"), "yaml": ("python3-yaml", "PyYAML"),
     "trimesh": ("python3-trimesh-pip", "trimesh"), "matplotlib": ("python3-matplotlib", "matplotlib"),
-    "mpl_toolkits": ("python3-matplotlib", "matplotlib"), "warp": (None, "warp-lang"), "mcap": (None, "mcap"),
+    "mpl_toolkits": ("python3-matplotlib", "matplotlib"), "warp": (None, "warp-lang"), "numba": (None, "numba"), "mcap": (None, "mcap"),
     "zstandard": (None, "zstandard"), "lz4": (None, "mcap"),  # lz4 comes with mcap
 }
 

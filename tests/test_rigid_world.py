@@ -3,6 +3,7 @@ heterogeneous vs gpu_all trajectories, rollback on non-finite bodies, scene 'bod
 
 import math
 
+import numba
 import numpy as np
 import pytest
 
@@ -189,3 +190,8 @@ def test_resting_body_falls_asleep_and_wakes_when_touched():
         woke |= not w.rigid.arrays.asleep[0]
     assert woke
     assert w.body_poses()[1][1, 2] > 0.12  # the top box rests on the bottom one
+
+
+def test_broad_phase_threads_come_from_the_config():
+    assert fluid_world(broad_phase_threads=1).rigid.broad.threads == 1
+    assert fluid_world().rigid.broad.threads == numba.config.NUMBA_NUM_THREADS  # 0: every core

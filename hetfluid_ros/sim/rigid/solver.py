@@ -128,7 +128,7 @@ class RigidSolver:
         self.arrays = BodyArrays([], [], [], [])
         self._dirty = False
         self._static_dirty = True
-        self.broad = BroadPhase()
+        self.broad = BroadPhase(threads=self._broad_phase_threads())
         self.occupancy = DeviceOccupancy(self.device)
         self.launches = LaunchCache(self.device)  # the window's substep launches, replayed
         self._gravity_d = wp.vec3d(*self.gravity)
@@ -421,6 +421,7 @@ class RigidSolver:
                              active_spheres=0, active_samples=0, contact_dt=math.inf)
             return math.inf
         t0 = time.perf_counter()
+        self.broad.threads = self._broad_phase_threads()  # the config may change between frames
         g = float(np.linalg.norm(self.gravity))
         speed = np.sqrt((a.v * a.v).sum(axis=1))
         margin = 1.5 * (speed * frame_dt + 0.5 * g * frame_dt * frame_dt) + 1e-6
@@ -459,6 +460,10 @@ class RigidSolver:
                          broad_phase_ms=bp_ms, active_spheres=self.sphere_total,
                          active_samples=self.sample_total, contact_dt=contact_dt)
         return contact_dt
+
+    def _broad_phase_threads(self) -> int:
+        """``broad_phase_threads`` as a thread count (0: every core; rounded down, as the table says)."""
+        return int(self.config.broad_phase_threads)
 
     def point_speed_bound(self, frame_dt: float) -> np.ndarray:
         """(n,) fastest any sphere of each body may move during a window of ``frame_dt`` [m/s]:
