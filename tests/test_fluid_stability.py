@@ -203,7 +203,7 @@ def test_wall_constraint_keeps_particles_in_a_corner_distinct():
     v = np.full((n, 3), -0.5, np.float32)  # into the corner
     xs, vs = wp.array(x, dtype=wp.vec3, device="cpu"), wp.array(v, dtype=wp.vec3, device="cpu")
     bnd = world.solver.boundary
-    wp.launch(enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid, bnd.solid_center,
+    wp.launch(enforce_walls, n, [bnd.table.id, bnd.cells, bnd.positions, bnd.sample_solid, bnd.solid_center,
                                  bnd.solid_axes, bnd.solid_half, WALL_MARGIN * dx, world.model.h, xs, vs],
               device="cpu")
     y = xs.numpy()

@@ -7,6 +7,7 @@ import pytest
 import warp as wp
 
 from hetfluid_ros.sim import neighbors
+from hetfluid_ros.sim.boundary import WallCells, near_wall, wall_cells
 from hetfluid_ros.sim.config import SolverConfig
 from hetfluid_ros.sim.hashing import SpatialHash
 from hetfluid_ros.sim.model import ModelBuilder
@@ -18,6 +19,7 @@ class _Boundary:
         self.positions = wp.array(points.astype(np.float32), dtype=wp.vec3, device="cpu")
         self.table = SpatialHash(h, "cpu", dim=16)
         self.table.build(self.positions)
+        self.cells = wall_cells(self.positions, h)
         self.count = len(points)
 
 
@@ -100,3 +102,28 @@ def test_a_collapse_past_any_row_length_stops_with_a_clear_error(monkeypatch):
     with pytest.raises(SimulationDiverged, match="within h .* the fluid has collapsed"):
         world.step_frame()
     assert np.array_equal(world.positions(), x0)  # rolled back: no truncated state is left to publish
+
+
+@wp.kernel
+def _near(cells: WallCells, q: wp.array(dtype=wp.vec3), out: wp.array(dtype=int)):
+    i = wp.tid()
+    out[i] = 1 if near_wall(cells, q[i]) else 0
+
+
+@pytest.mark.parametrize("offset", [0.0, -7.3])
+def test_wall_cells_never_miss_a_sample_within_h(offset):
+    rng = np.random.default_rng(4)
+    h = 0.05
+    samples = rng.uniform(-0.5, 0.5, (60, 3)) + offset
+    samples[:20] = np.round(samples[:20] / h) * h  # on cell faces, edges and corners
+    # queries at just under h from a sample, and anywhere
+    d = rng.normal(size=(3000, 3))
+    near = samples[rng.integers(0, 60, 3000)] + 0.99999 * h * d / np.linalg.norm(d, axis=1)[:, None]
+    q = np.concatenate([near, rng.uniform(-0.7, 0.7, (3000, 3)) + offset]).astype(np.float32)
+    pts = wp.array(samples.astype(np.float32), dtype=wp.vec3, device="cpu")
+    out = wp.zeros(len(q), dtype=int, device="cpu")
+    wp.launch(_near, len(q), [wall_cells(pts, h), wp.array(q, dtype=wp.vec3, device="cpu"), out], device="cpu")
+    flagged = out.numpy() == 1
+    d2 = ((q[:, None, :] - samples.astype(np.float32)[None]) ** 2).sum(-1).min(1)
+    assert flagged[d2 < h * h].all()  # never "no wall" where a sample is within h
+    assert (~flagged).sum() > 1000  # and it does rule out most of the far queries

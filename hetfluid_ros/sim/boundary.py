@@ -16,6 +16,7 @@ and moving body samples keep the single term, and so does every sample unless th
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from .hashing import SpatialHash
@@ -157,11 +158,72 @@ def compute_boundary_forces(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), v
 WALL_MARGIN = 0.25  # [spacings] fluid never comes closer than this to a wall face (rest: 0.5)
 
 
+# -- which cells can see a wall: most fluid particles have no static sample within h, and a
+# 27-cell walk of the static table finds that out slowly; one mask read does it exactly ------------
+
+WALL_CELL_REACH = 1.01  # [h] cells marked around each sample: beyond h by far more than float rounding
+WALL_CELLS_MAX = 1 << 24  # mask bytes at most: a larger scene wraps (more false "near", never a miss)
+
+
+@wp.struct
+class WallCells:
+    """mask[(cz mod dims.z, cy mod dims.y, cx mod dims.x)] is 1 if a static sample may lie within h
+    of a point in cell (cx, cy, cz) = floor(x / h), 0 if none does."""
+
+    mask: wp.array(dtype=wp.uint8)
+    dims: wp.vec3i
+    h: float
+
+
+@wp.func
+def _wall_cell(cells: WallCells, cx: int, cy: int, cz: int):
+    d = cells.dims
+    return ((((cz % d[2]) + d[2]) % d[2]) * d[1] + ((cy % d[1]) + d[1]) % d[1]) * d[0] + ((cx % d[0]) + d[0]) % d[0]
+
+
+@wp.func
+def near_wall(cells: WallCells, x: wp.vec3):
+    """False only if no static sample lies within h of x, so a static query there would find none."""
+    return cells.mask[_wall_cell(cells, int(wp.floor(x[0] / cells.h)), int(wp.floor(x[1] / cells.h)),
+                                 int(wp.floor(x[2] / cells.h)))] != wp.uint8(0)
+
+
 @wp.kernel
-def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), sample_solid: wp.array(dtype=int),
-                  solid_center: wp.array(dtype=wp.vec3), solid_axes: wp.array(dtype=wp.mat33),
-                  solid_half: wp.array(dtype=wp.vec3), margin: float, h: float,
-                  x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
+def mark_wall_cells(xb: wp.array(dtype=wp.vec3), reach: float, cells: WallCells):
+    """Every cell that a point within ``reach`` (> h) of sample b can fall in (a cell's x range is
+    monotone in x, so reach absorbs the rounding of x / h at cell faces)."""
+    b = wp.tid()
+    lo = xb[b] - wp.vec3(reach)
+    hi = xb[b] + wp.vec3(reach)
+    h = cells.h
+    for cz in range(int(wp.floor(lo[2] / h)), int(wp.floor(hi[2] / h)) + 1):
+        for cy in range(int(wp.floor(lo[1] / h)), int(wp.floor(hi[1] / h)) + 1):
+            for cx in range(int(wp.floor(lo[0] / h)), int(wp.floor(hi[0] / h)) + 1):
+                cells.mask[_wall_cell(cells, cx, cy, cz)] = wp.uint8(1)  # every writer writes 1
+
+
+def wall_cells(positions: wp.array, h: float) -> WallCells:
+    """The :class:`WallCells` of static samples ``positions`` (vec3 [m]) for kernel radius h: one
+    bucket per cell of their bounding box (plus a margin), so no two cells near the walls share one."""
+    cells = WallCells()
+    cells.h = float(h)
+    pts = positions.numpy()
+    extent = np.ptp(pts, axis=0) if len(pts) else np.zeros(3)
+    dims = np.ceil(extent / h).astype(np.int64) + 4
+    while int(np.prod(dims)) > WALL_CELLS_MAX:
+        dims = np.maximum(dims // 2, 1)
+    cells.dims = wp.vec3i(*(int(d) for d in dims))
+    cells.mask = wp.zeros(int(np.prod(dims)), dtype=wp.uint8, device=positions.device)
+    if len(pts):
+        wp.launch(mark_wall_cells, len(pts), [positions, WALL_CELL_REACH * h, cells], device=positions.device)
+    return cells
+
+
+@wp.kernel
+def enforce_walls(static_grid: wp.uint64, cells: WallCells, xb: wp.array(dtype=wp.vec3),
+                  sample_solid: wp.array(dtype=int), solid_center: wp.array(dtype=wp.vec3),
+                  solid_axes: wp.array(dtype=wp.mat33), solid_half: wp.array(dtype=wp.vec3), margin: float,
+                  h: float, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)):
     """Hard non-penetration: a particle inside (or closer than ``margin`` to) the solid box of a
     wall sample within h leaves it through the nearest face, mirrored about the margin plane, and
     loses its velocity into that face (inelastic, frictionless). Mirroring rather than projecting
@@ -176,6 +238,8 @@ def enforce_walls(static_grid: wp.uint64, xb: wp.array(dtype=wp.vec3), sample_so
     """
     i = wp.tid()
     xi = x[i]
+    if not near_wall(cells, xi):
+        return
     vi = v[i]
     q = wp.hash_grid_query(static_grid, xi, h)
     b = int(0)
@@ -208,6 +272,7 @@ class BoundarySet:
 
     positions: wp.array vec3 [m], shape (nb,); psi: boundary volumes as masses [kg], shape (nb,);
     friction: viscosity multiplier per sample, shape (nb,); table: static :class:`SpatialHash`;
+    cells: its :class:`WallCells` (which cells can see a sample);
     sample_solid ((nb,) int): the solid box each sample fills, for :func:`enforce_walls` (-1: no
     hard constraint, e.g. mesh samples); solid_center, solid_axes, solid_half: those boxes;
     self_density: (nb,) [kg/m^3] of :func:`wall_self_density`. The fluid sets ``rho`` [kg/m^3] and
@@ -218,6 +283,7 @@ class BoundarySet:
     def __init__(self, positions: wp.array, psi: wp.array, friction: wp.array, table: SpatialHash,
                  sample_solid: wp.array, solids: tuple, self_density: wp.array, rest_density: float):
         self.positions, self.psi, self.friction, self.table = positions, psi, friction, table
+        self.cells = wall_cells(positions, table.cell_size)
         self.sample_solid = sample_solid
         self.solid_center, self.solid_axes, self.solid_half = solids
         self.self_density = self_density
@@ -239,8 +305,6 @@ class BoundarySet:
     def extended(cls, model, points, psi, friction) -> "BoundarySet":
         """The model's samples plus extra lattice samples (numpy (k,3) [m], (k,), (k,)); rehashed.
         The extra samples (static bodies) have no hard wall constraint."""
-        import numpy as np
-
         if len(points) == 0:
             return cls.from_model(model)
         device = model.device

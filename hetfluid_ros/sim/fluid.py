@@ -429,9 +429,9 @@ class FluidSolver:
             floor = self.model.rest_density * (1.0 if self.clamp_pressure else 0.5)
             self.launches.launch("integrate_density", integrate_density, n, [state.rho, self.drho, dt, floor])
         if bnd.count:
-            self.launches.launch("enforce_walls", enforce_walls, n, [bnd.table.id, bnd.positions, bnd.sample_solid,
-                                 bnd.solid_center, bnd.solid_axes, bnd.solid_half, WALL_MARGIN * m.config.spacing,
-                                 m.h, state.x, state.v])
+            self.launches.launch("enforce_walls", enforce_walls, n, [bnd.table.id, bnd.cells, bnd.positions,
+                                 bnd.sample_solid, bnd.solid_center, bnd.solid_axes, bnd.solid_half,
+                                 WALL_MARGIN * m.config.spacing, m.h, state.x, state.v])
 
     def substep(self, state: State, dt: float) -> None:
         if state.count == 0:

@@ -24,6 +24,7 @@ import math
 
 import warp as wp
 
+from .boundary import WallCells, near_wall
 from .kernels import lattice_neighbor_count, spiky_grad
 
 
@@ -131,7 +132,7 @@ def neighbor(rows: NeighborRows, tid: int, k: int):
 
 @wp.kernel
 def fill_fixed_neighbors(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), static_grid: wp.uint64,
-                         xb: wp.array(dtype=wp.vec3), has_static: int, h: float, capacity: int,
+                         cells: WallCells, xb: wp.array(dtype=wp.vec3), has_static: int, h: float, capacity: int,
                          rows: NeighborRows, max_count: wp.array(dtype=int)):
     """Row ``tid`` (the particle ``hash_grid_point_id(fluid_grid, tid)``): the fluid particles within
     h, itself included, then the static samples within h, each group in the hash query's order."""
@@ -148,7 +149,7 @@ def fill_fixed_neighbors(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), stat
                 rows.index[base + c * rows.slot_stride] = j
             c += 1
     rows.fluid_count[tid] = wp.min(c, capacity)
-    if has_static:
+    if has_static and near_wall(cells, xi):
         qb = wp.hash_grid_query(static_grid, xi, h)
         b = int(0)
         while wp.hash_grid_query_next(qb, b):
@@ -209,8 +210,8 @@ class FixedNeighborList:
         has_static = 1 if boundary.count else 0
         static_id = boundary.table.id if has_static else fluid_hash.id
         launches.launch("fill_fixed_neighbors", fill_fixed_neighbors, n, [
-            fluid_hash.id, x, static_id, boundary.positions, has_static, self.h, self.capacity, self.rows,
-            self.max_count])
+            fluid_hash.id, x, static_id, boundary.cells, boundary.positions, has_static, self.h, self.capacity,
+            self.rows, self.max_count])
 
     def reset_monitor(self) -> None:
         self.max_count.zero_()
