@@ -79,3 +79,14 @@ def test_a_step_that_refuses_capture_runs_directly_with_a_warning(monkeypatch):
     with pytest.warns(RuntimeWarning, match="graph capture failed"):
         ok = step_graph.run_steps(lambda: ran.append(1), 5, "cpu")
     assert not ok and len(ran) == 5  # nothing lost: every step ran
+
+
+def test_windows_of_several_fluid_steps_replay_whole_steps_with_bodies(monkeypatch):
+    """A broad-phase window spanning several fluid steps keeps one body layout: its fluid steps
+    (fluid, coupling, contacts, bodies) replay one captured step, bit-identical to direct launches."""
+    params = dict(spacing=0.04, broad_phase_interval=0.005)
+    direct, direct_replays, steps = _run(monkeypatch, "floating_box", 3, graph_capture="off", **params)
+    graphed, replays, _ = _run(monkeypatch, "floating_box", 3, graph_capture="on", **params)
+    assert direct_replays == 0 and replays > 0
+    for a, b in zip(direct, graphed):
+        assert np.array_equal(a, b)

@@ -24,7 +24,7 @@ def run_steps(step: Callable[[], None], count: int, device, enabled: bool = True
 
     Returns False when the step could not be captured on this device (it then ran directly,
     with a warning naming the cause): the caller should stop asking for graphs."""
-    if not enabled or count < MIN_STEPS:
+    if not enabled or count < MIN_STEPS or wp.get_device(device).is_capturing:  # inside a captured step: recorded
         for _ in range(count):
             step()
         return True

@@ -328,7 +328,7 @@ class World:
         """Run fluid steps of dt, each with ``rigid_steps`` contact substeps of dt / rigid_steps;
         with ``check``, stop early once a particle diverged. Returns how many substeps ran."""
         if not check and self._graphs_apply():
-            self._graphs_work = run_steps(lambda: self._fluid_step(dt, rigid_steps), fluid_steps, self.model.device)
+            self._graphs_work &= run_steps(lambda: self._fluid_step(dt, rigid_steps), fluid_steps, self.model.device)
             return fluid_steps * rigid_steps
         checked = 0
         for k in range(fluid_steps):
@@ -341,12 +341,12 @@ class World:
         return fluid_steps * rigid_steps
 
     def _graphs_apply(self) -> bool:
-        """Whole fluid steps are captured for the fluid alone under WCSPH: DFSPH's Jacobi loops read
-        their residual on the host, and bodies change their active set every broad-phase window
-        (with bodies, a fluid step's contact substeps after its first are captured instead)."""
-        return (self.model.config.graph_capture == "on" and self._graphs_work and self.state.count > 0
-                and self.rigid.arrays.n == 0
-                and not isinstance(self.solver, DFSPHSolver))
+        """Whole fluid steps are captured unless DFSPH solves (its Jacobi loops read their residual on
+        the host). A window's steps share one body layout (the broad phase runs between windows),
+        so with bodies this pays when a window spans several fluid steps (``broad_phase_interval``);
+        a fluid step's contact substeps after its first are captured in any case."""
+        return (self.model.config.graph_capture == "on" and self._graphs_work
+                and not (self.state.count and isinstance(self.solver, DFSPHSolver)))
 
     def _fluid_step(self, dt: float, rigid_steps: int) -> None:
         """One fluid pass of dt; the rigid and contact kernels sub-cycle ``rigid_steps`` times in it."""
@@ -363,8 +363,8 @@ class World:
             rigid.post_fluid(self.solver, self.state, dt_contact)
 
         if rigid.body_count:
-            self._graphs_work = run_steps(contact_substep, rigid_steps - 1, self.model.device,
-                                          self.model.config.graph_capture == "on" and self._graphs_work)
+            self._graphs_work &= run_steps(contact_substep, rigid_steps - 1, self.model.device,
+                                           self.model.config.graph_capture == "on" and self._graphs_work)
         self.solver.integrate(self.state, dt)
 
     def _sync_boundary(self) -> None:
