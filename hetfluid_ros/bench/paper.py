@@ -64,7 +64,7 @@ PAPER_TABLE2 = {  # CRP (rigid particles), TPS (total particles), heterogeneous 
 PAPER_TABLE3 = {(4096, 200): 3.54, (4096, 400): 6.54, (8192, 200): 3.0, (8192, 400): 4.7}  # het IPS / GPU IPS
 
 # the Warp modules a WCSPH step with bodies launches (loaded before any clock starts)
-STEP_MODULES = ("fluid", "boundary", "coupling", "contact", "rigid.bodies")
+STEP_MODULES = ("fluid", "neighbors", "boundary", "coupling", "contact", "occupancy", "rigid.bodies", "rigid.hydro")
 
 
 def teapot_rain(fluid: int, bodies: int, **parameters):
