@@ -8,3 +8,12 @@ wp.config.quiet = True
 _worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
 _run = os.getppid() if "PYTEST_XDIST_WORKER" in os.environ else os.getpid()
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + (_run % 25) * 4 + _worker % 4))
+
+
+def pytest_configure(config):
+    """Compile the broad phase's numba kernels (or load them from their cache) once, in the main
+    process, before pytest-xdist starts its workers: they then load the cache instead of all
+    compiling the same kernels at once (~16 s of CPU each on a fresh clone)."""
+    if not hasattr(config, "workerinput"):
+        from hetfluid_ros.sim.broadphase import warm_up
+        warm_up()

@@ -87,7 +87,7 @@ def body_tests(lo, hi, margin, padding, cell, origin, shape, sums, starts, start
     d0, d1, d2 = np.float64(shape[0]), np.float64(shape[1]), np.float64(shape[2])
     fluid = shape[0] * shape[1] * shape[2] > 0
     m, words = starts.shape[1], started.shape[2]
-    sets = np.zeros((lo.shape[0], 6), np.int64)
+    sets = np.empty((lo.shape[0] if m else 0, 6), np.int64)
     bad = 0
     low0 = low1 = low2 = np.inf
     high0 = high1 = high2 = -np.inf
@@ -235,7 +235,8 @@ def build_grid(lo, hi, awake, extent, bounds):
     grid_awake (s,)).
     """
     n = lo.shape[0]
-    limit = 2.0 * np.median(extent[::max(1, n // 1024)])
+    sample = np.sort(extent[::max(1, n // 1024)])
+    limit = sample[(sample.shape[0] - 1) // 2] + sample[sample.shape[0] // 2]  # twice the median
     cell = 0.0
     wider = 0
     for i in range(n):
@@ -243,8 +244,9 @@ def build_grid(lo, hi, awake, extent, bounds):
             cell = max(cell, extent[i])
         else:
             wider += 1
-    if wider > MAX_LARGE_BODIES:
-        cell = max(cell, np.partition(extent, n - MAX_LARGE_BODIES - 1)[n - MAX_LARGE_BODIES - 1])
+    if wider > MAX_LARGE_BODIES:  # the (MAX_LARGE_BODIES + 1)-th widest body sets the cell
+        widest = np.sort(extent[extent > limit])
+        cell = max(cell, widest[wider - MAX_LARGE_BODIES - 1])
     cell *= CELL_INFLATION
     span = max(bounds[3] - bounds[0], bounds[4] - bounds[1], bounds[5] - bounds[2])
     cell = max(cell, span / (MAX_CELLS_PER_AXIS - 1))
@@ -253,32 +255,33 @@ def build_grid(lo, hi, awake, extent, bounds):
     top = np.empty(3, np.int64)  # largest cell coordinate per world axis (cells start at 1: room for -1)
     for axis in range(3):
         top[axis] = np.int64(np.floor((bounds[3 + axis] - bounds[axis]) / cell)) + 1
-    order = np.argsort(top)[::-1]  # grid axes: most cells first, fewest last (z)
-    ax, ay, az = order[0], order[1], order[2]
-    coords = np.empty((n, 3), np.int64)
-    bucket = np.empty(n, np.int64)
-    small_count = 0
-    for i in prange(n):  # cell coordinates in grid-axis order, before the table layout is known
-        if extent[i] * CELL_INFLATION <= cell:
-            coords[i, 0] = np.int64(np.floor((lo[i, ax] - bounds[ax]) / cell)) + 1
-            coords[i, 1] = np.int64(np.floor((lo[i, ay] - bounds[ay]) / cell)) + 1
-            coords[i, 2] = np.int64(np.floor((lo[i, az] - bounds[az]) / cell)) + 1
-            small_count += 1
-        else:
-            coords[i, 0] = -1
+    az = 0 if top[0] <= min(top[1], top[2]) else (1 if top[1] <= top[2] else 2)  # fewest cells: grid z
+    ax, ay = (az + 1) % 3, (az + 2) % 3
     x_bits, y_bits = _bit_length(top[ax] + 1), _bit_length(top[ay] + 1)  # room for the +1 neighbour
     z_cells = top[az] + 2  # 0 ... top + 1: the neighbours of every body's cell
-    while x_bits + y_bits > 0 and (np.int64(1) << (x_bits + y_bits)) * z_cells > BUCKETS_PER_BODY * small_count:
+    while x_bits + y_bits > 0 and (np.int64(1) << (x_bits + y_bits)) * z_cells > BUCKETS_PER_BODY * n:
         if y_bits > x_bits:
             y_bits -= 1  # wrap x or y, never z
         else:
             x_bits -= 1
     x_mask, y_mask = (np.int64(1) << x_bits) - 1, (np.int64(1) << y_bits) - 1
     table = (np.int64(1) << (x_bits + y_bits)) * z_cells
+    coords = np.empty((n, 3), np.int64)
+    bucket = np.empty(n, np.int64)
+    small_count = 0
+    for i in prange(n):
+        if extent[i] * CELL_INFLATION <= cell:
+            x = np.int64(np.floor((lo[i, ax] - bounds[ax]) / cell)) + 1
+            y = np.int64(np.floor((lo[i, ay] - bounds[ay]) / cell)) + 1
+            z = np.int64(np.floor((lo[i, az] - bounds[az]) / cell)) + 1
+            coords[i, 0], coords[i, 1], coords[i, 2] = x, y, z
+            bucket[i] = _bucket(x, y, z, x_mask, y_mask, y_bits, z_cells)
+            small_count += 1
+        else:
+            coords[i, 0] = -1
     counts = np.zeros(table, np.int64)
     for i in range(n):
         if coords[i, 0] >= 0:
-            bucket[i] = _bucket(coords[i, 0], coords[i, 1], coords[i, 2], x_mask, y_mask, y_bits, z_cells)
             counts[bucket[i]] += 1
     first = np.empty(table + 1, np.int64)
     _prefix_sums(counts, first)
