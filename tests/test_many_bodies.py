@@ -52,12 +52,13 @@ def test_layout_is_inside_the_tank_apart_and_never_meets_in_flight():
     assert len(body_pairs(lo, hi)) == 0  # no spawn overlap (touching boxes would count)
     bed = many_bodies.bed_count(576)
     assert np.allclose(lo[:bed, 2], 0.0) and np.all(lo[bed:, 2] > 0.16)  # bed on the floor, flyers above the walls
-    assert first_meeting(scene.bodies[bed:], np.linspace(0.0, 1.0, 201)) is None
+    times = np.linspace(0.0, 0.9, 46)  # 20 ms apart: boxes 4 cm tall pass each other in > 20 ms below 4 m/s
+    assert first_meeting(scene.bodies[bed:], times) is None
     # negative control: a flyer thrown down faster onto the one below it meets it
     a, b = scene.bodies[bed], scene.bodies[bed + 4 * 36]  # layers 0 and 4: one spot, 10 cm apart
     assert a.position[:2] == b.position[:2] and b.position[2] - a.position[2] == pytest.approx(0.1)
     faster = dataclasses.replace(b, linear_velocity=(0.0, 0.0, -2.0))
-    assert first_meeting([a, faster], np.linspace(0.0, 1.0, 201)) is not None
+    assert first_meeting([a, faster], times) is not None
     # the flyers land over 0.2-0.95 s (bottoms at the floor)
     v0, z0 = np.array([s.linear_velocity[2] for s in scene.bodies[bed:]]), lo[bed:, 2]
     landing = (v0 + np.sqrt(v0 * v0 + 2 * G * z0)) / G

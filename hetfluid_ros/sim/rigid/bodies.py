@@ -278,6 +278,12 @@ def _sandwich(r, a):
     return out
 
 
+def row_norms(a: np.ndarray) -> np.ndarray:
+    """|a| of each row of an (n,3) array; equal to np.sqrt((a * a).sum(axis=1)) bit for bit (the
+    same ((x^2 + y^2) + z^2)), 2-3x faster: a 3-long reduction axis is numpy's slow case."""
+    return np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + a[:, 2] * a[:, 2])
+
+
 def rotate_np(q: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Rotate (n,3) body-frame vectors by (n,4) quaternions."""
     return _matvec(quat_to_matrix_np(q), p)

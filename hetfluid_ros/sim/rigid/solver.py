@@ -61,7 +61,7 @@ from ..occupancy import DeviceOccupancy
 from .hydro import HydroWrench
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
                      contact_modes, initial_state, integrate_bodies, integrate_free_bodies, quat_to_matrix_np,
-                     reduce_wrench, rotate_np, update_points)
+                     reduce_wrench, rotate_np, row_norms, update_points)
 from .sleep import islands_to_sleep, wake_islands
 from .spawn import StaticClearance, overlapping_bodies
 from .spec import BodySpec
@@ -423,7 +423,7 @@ class RigidSolver:
         t0 = time.perf_counter()
         self.broad.threads = self._broad_phase_threads()  # the config may change between frames
         g = float(np.linalg.norm(self.gravity))
-        speed = np.sqrt((a.v * a.v).sum(axis=1))
+        speed = row_norms(a.v)
         margin = 1.5 * (speed * frame_dt + 0.5 * g * frame_dt * frame_dt) + 1e-6
         box_lo, box_hi = a.world_boxes()
         margin = margin[:, None]
@@ -451,8 +451,9 @@ class RigidSolver:
             else np.zeros(0, np.int64)
         self._flags, self._pairs = flags, res.pairs
         touching = np.flatnonzero(awake & ((flags & (FLAG_BODY | FLAG_STATIC)) != 0))
-        self.contact_stiffness(frame_dt)
-        contact_dt = self._contact_dt(touching, frame_dt)
+        bound = self.point_speed_bound(frame_dt)  # once: the state does not change in between
+        self.contact_stiffness(frame_dt, bound)
+        contact_dt = self._contact_dt(touching, frame_dt, bound)
         bp_ms = 1e3 * (time.perf_counter() - t0)
         self._set_active(active, free)
         self.info.update(active_bodies=len(active), cpu_bodies=len(free), sleeping_bodies=int(a.asleep.sum()),
@@ -470,10 +471,11 @@ class RigidSolver:
         |v| + |w| * bound radius + |g| frame_dt."""
         a = self.arrays
         g = float(np.linalg.norm(self.gravity))
-        return np.sqrt((a.v * a.v).sum(axis=1)) + np.sqrt((a.w * a.w).sum(axis=1)) * a.bound_radius + g * frame_dt
+        return row_norms(a.v) + row_norms(a.w) * a.bound_radius + g * frame_dt
 
-    def contact_stiffness(self, frame_dt: float) -> np.ndarray:
-        """(n,) spring k [N/m] of each body's contacts for the next window of ``frame_dt`` [s].
+    def contact_stiffness(self, frame_dt: float, bound: np.ndarray | None = None) -> np.ndarray:
+        """(n,) spring k [N/m] of each body's contacts for the next window of ``frame_dt`` [s]
+        (``bound``: :meth:`point_speed_bound` if already computed for this window).
 
         ``contact_stiffness``, raised so that the body's fastest sphere, stopped by the springs
         of one face (N^(2/3) of its N spheres carrying M / N^(2/3) each), overlaps by at most
@@ -485,7 +487,8 @@ class RigidSolver:
         at its deepest overlap) and lose the stored spring energy."""
         a = self.arrays
         face_mass = a.mass / np.maximum(a.sphere_count, 1) ** (2.0 / 3.0)
-        stop = self.point_speed_bound(frame_dt) / (IMPACT_OVERLAP * a.radius)
+        bound = self.point_speed_bound(frame_dt) if bound is None else bound
+        stop = bound / (IMPACT_OVERLAP * a.radius)
         need = np.maximum(self.config.contact_stiffness, face_mass * stop * stop)
         a.stiffness_hold = np.maximum(a.stiffness_hold - frame_dt, 0.0)
         held = (a.stiffness_hold > 0.0) & (a.stiffness > need)
@@ -494,7 +497,7 @@ class RigidSolver:
         a.stiffness_hold[raised] = STIFFNESS_HOLD * math.pi * np.sqrt(face_mass[raised] / need[raised])
         return a.stiffness
 
-    def _contact_dt(self, touching: np.ndarray, frame_dt: float) -> float:
+    def _contact_dt(self, touching: np.ndarray, frame_dt: float, bound: np.ndarray) -> float:
         """Contact substep limit [s] for the touching bodies (inf if none): t_c / contact_steps of
         the stiffest k with the lightest sphere pair, and at most ``SUBSTEP_TRAVEL`` radii of travel."""
         if len(touching) == 0:
@@ -505,7 +508,7 @@ class RigidSolver:
         zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
         k = float(a.stiffness[touching].max())
         omega_d = math.sqrt(k / m_eff) * math.sqrt(max(1.0 - zeta * zeta, 1e-6))
-        speed = float(self.point_speed_bound(frame_dt)[touching].max())
+        speed = float(bound[touching].max())
         travel = SUBSTEP_TRAVEL * float(a.radius[touching].min()) / max(speed, 1e-12)
         return min(math.pi / omega_d / cfg.contact_steps, travel)
 
@@ -764,8 +767,8 @@ class RigidSolver:
         cfg, a = self.config, self.arrays
         if cfg.sleep_time <= 0.0 or a.n == 0 or len(self._flags) != a.n:
             return
-        speed = np.sqrt((a.v * a.v).sum(axis=1))
-        spin = np.sqrt((a.w * a.w).sum(axis=1)) * a.bound_radius
+        speed = row_norms(a.v)
+        spin = row_norms(a.w) * a.bound_radius
         touching = (self._flags & (FLAG_BODY | FLAG_STATIC)) != 0
         resting = ~a.asleep & touching & (speed < cfg.sleep_speed) & (spin < cfg.sleep_speed) \
             & ((self._flags & 1) == 0)  # never in the fluid
