@@ -183,7 +183,7 @@ class FluidOccupancy:
     def overlaps(self, lo, hi) -> np.ndarray:
         """Whether each closed box [lo, hi] ((n, 3) [m]) touches an occupied, padded cell: (n,) bool."""
         lo, hi = _as_boxes(lo, hi, "lo", "hi")
-        return _BodyTests(lo, hi, 0.0, self, _NO_STATICS).in_fluid
+        return _BodyTests(lo, hi, 0.0, self, _NO_STATICS, _threads_for(len(lo))).in_fluid
 
 
 def _occupied_block(cells: np.ndarray, lowest: np.ndarray, highest: np.ndarray) -> np.ndarray:
@@ -256,7 +256,8 @@ def static_overlaps(body_lo, body_hi, static_lo, static_hi) -> np.ndarray:
     """Whether each body box ((n, 3) [m]) touches any static box ((m, 3) [m]): (n,) bool."""
     body_lo, body_hi = _as_boxes(body_lo, body_hi, "body_lo", "body_hi")
     static_lo, static_hi = _as_boxes(static_lo, static_hi, "static_lo", "static_hi")
-    return _BodyTests(body_lo, body_hi, 0.0, None, _StaticIndex(static_lo, static_hi)).on_static
+    return _BodyTests(body_lo, body_hi, 0.0, None, _StaticIndex(static_lo, static_hi),
+                      _threads_for(len(body_lo))).on_static
 
 
 # -- body-body pairs ------------------------------------------------------------------------------
@@ -264,7 +265,12 @@ def body_pairs(lo, hi) -> np.ndarray:
     """All overlapping pairs among closed boxes [lo, hi] ((n, 3) [m]): (k, 2) int32, i < j, sorted
     (a uniform grid over the bodies: :func:`.broadphase_kernels.find_pairs`)."""
     lo, hi = _as_boxes(lo, hi, "lo", "hi")
-    return _BodyTests(lo, hi, 0.0, None, _NO_STATICS).pairs(np.ones(lo.shape[0], dtype=bool))
+    return _BodyTests(lo, hi, 0.0, None, _NO_STATICS, _threads_for(len(lo))).pairs(np.ones(len(lo), dtype=bool))
+
+
+def _threads_for(n: int, most: int | None = None) -> int:
+    """Threads for n bodies: at most ``most`` (None: every core), one per MIN_BODIES_PER_THREAD."""
+    return max(1, min(kernels.core_count() if most is None else most, n // MIN_BODIES_PER_THREAD))
 
 
 # -- the per-body tests ---------------------------------------------------------------------------
@@ -272,26 +278,28 @@ class _BodyTests:
     """One parallel pass over the bodies (:func:`.broadphase_kernels.body_tests`): the boxes
     widened by a margin, checked, and tested against the fluid and the static boxes.
 
-    lo, hi: (n, 3) corners [m] (any array-like); fluid: FluidOccupancy or None; statics: _StaticIndex.
+    lo, hi: (n, 3) corners [m] (any array-like); fluid: FluidOccupancy or None; statics: _StaticIndex;
+    threads: CPU threads of the loops.
     Fields: lo, hi (the widened boxes, float64 (n, 3)), extent (n,), in_fluid, on_static (n,) bool,
     bad (boxes non-finite or inverted: the caller names them), bounds (6,) lo corner min, max.
     """
 
-    def __init__(self, lo, hi, margin: float, fluid: FluidOccupancy | None, statics: _StaticIndex):
+    def __init__(self, lo, hi, margin: float, fluid: FluidOccupancy | None, statics: _StaticIndex, threads: int):
         lo = np.ascontiguousarray(lo, dtype=np.float64)
         hi = np.ascontiguousarray(hi, dtype=np.float64)
         n = lo.shape[0]
         self.lo, self.hi, self.extent = np.empty_like(lo), np.empty_like(hi), np.empty(n)
         self.in_fluid, self.on_static = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
         fluid_args = (fluid if fluid is not None and not fluid.is_empty else _NO_FLUID).kernel_args
-        with kernels.PARALLEL_LOCK:
+        self.threads = threads
+        with kernels.PARALLEL_LOCK, kernels.threads(threads):
             self.bad, *bounds = kernels.body_tests(lo, hi, margin, *fluid_args, *statics.kernel_args, self.lo,
                                                    self.hi, self.extent, self.in_fluid, self.on_static)
         self.bounds = np.array(bounds)
 
     def pairs(self, awake: np.ndarray) -> np.ndarray:
         """Overlapping pairs of the widened boxes with at least one awake body: (k, 2) int32."""
-        with kernels.PARALLEL_LOCK:
+        with kernels.PARALLEL_LOCK, kernels.threads(self.threads):
             return kernels.find_pairs(self.lo, self.hi, awake, self.extent, self.bounds)
 
 
@@ -374,8 +382,8 @@ class BroadPhase:
         """
         t0 = time.perf_counter()
         n = np.shape(body_lo)[0] if np.ndim(body_lo) == 2 else 0
-        threads = max(1, min(self.threads, n // MIN_BODIES_PER_THREAD))
-        with kernels.PARALLEL_LOCK, kernels.threads(threads):
+        threads = _threads_for(n, self.threads)
+        with kernels.PARALLEL_LOCK:
             lo = np.ascontiguousarray(body_lo, dtype=np.float64)
             hi = np.ascontiguousarray(body_hi, dtype=np.float64)
             if lo.ndim != 2 or lo.shape[1] != 3 or hi.shape != lo.shape:
@@ -389,7 +397,7 @@ class BroadPhase:
             awake = np.ones(n, dtype=bool) if awake is None else _as_per_body(awake, n, "awake", bool)
             if fluid is not None and not isinstance(fluid, FluidOccupancy):
                 raise ValueError(f"fluid must be a FluidOccupancy or None, got {type(fluid).__name__}")
-            tests = _BodyTests(lo, hi, self.margin, fluid, statics)
+            tests = _BodyTests(lo, hi, self.margin, fluid, statics, threads)
             if tests.bad:
                 _as_boxes(lo, hi, "body_lo", "body_hi")  # raises, naming the argument and the box
             pairs = tests.pairs(awake)

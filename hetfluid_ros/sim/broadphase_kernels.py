@@ -49,6 +49,9 @@ def core_count() -> int:
 def threads(count: int):
     """Run this thread's parallel loops on ``count`` threads (numba's setting is per calling thread)."""
     previous = numba.get_num_threads()
+    if count == previous:  # set_num_threads checks the pool each call: skip it when nothing changes
+        yield
+        return
     numba.set_num_threads(count)
     try:
         yield
