@@ -26,8 +26,9 @@ MIB = 1 << 20
 # Host bytes per fluid particle while a box is added: float64 lattice and meshgrid temporaries,
 # float64 concatenation of old and new positions and velocities, float32 upload copies.
 FLUID_HOST_BYTES = 88
-# Device bytes per fluid particle: two States (state + retry snapshot, 44 B each) and the hash grid.
-FLUID_DEVICE_BYTES = 112
+# Device bytes per fluid particle: two States (state + retry snapshot, 44 B each), the hash grid, and
+# the neighbour rows (sim/neighbors.py: 52 int32 slots at h = 2 dx and two counts, 216 B).
+FLUID_DEVICE_BYTES = 328
 # Host bytes per lattice point a static sampler builds (float64 meshgrid + stack, masks) before it
 # keeps the wall samples; device bytes per kept sample (position, friction, psi, hash).
 STATIC_HOST_BYTES_PER_POINT = 64
