@@ -203,6 +203,7 @@ def test_compaction_arrays_are_consistent():
     np.testing.assert_array_equal(result.sphere_offset, np.cumsum(result.sphere_count) - result.sphere_count)
     assert result.total_active_spheres == counts[result.active].sum()
     assert result.wall_s > 0.0
+    assert min(result.stage_s) >= 0.0 and sum(result.stage_s) <= result.wall_s
     starts = np.cumsum(counts) - counts
     expected = np.concatenate([np.arange(starts[b], starts[b] + counts[b]) for b in result.active])
     np.testing.assert_array_equal(result.active_sphere_indices(starts), expected)

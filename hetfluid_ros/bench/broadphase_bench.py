@@ -42,6 +42,7 @@ SUBSTEP_DT, FALL_SPEED = 1.0 / 600.0, 6.0  # margin = speed * dt [m]
 BLOCK = 20  # timed calls per turn when configurations alternate
 DEFAULT_BODIES = (10000, 200)  # issue 10's scaling figure; teapot_rain's body count
 DEFAULT_THREADS = (1, 2, 4, 8, 16)
+STAGES = ("tests", "pairs", "flags", "checks")  # BroadPhaseResult.stage_s
 
 
 def fluid_block() -> np.ndarray:
@@ -68,9 +69,10 @@ def raining_bodies(count: int, top: float, rng: np.random.Generator) -> tuple[np
     return centre - half, centre + half
 
 
-def time_calls(calls: list, repetitions: int, warmup: int) -> np.ndarray:
+def time_calls(calls: list, repetitions: int, warmup: int) -> tuple[np.ndarray, np.ndarray]:
     """Wall time [s] of each call, ``repetitions`` times after ``warmup`` untimed calls each:
-    (repetitions, len(calls)).
+    (repetitions, len(calls)), and the stages of each BroadPhase.run call (its ``stage_s``):
+    (repetitions, len(calls), 4), zeros for other calls.
 
     The calls take turns in blocks of BLOCK timed calls (each block after two untimed ones,
     to wake the thread pool), so a load change on a shared machine affects them alike while
@@ -80,14 +82,16 @@ def time_calls(calls: list, repetitions: int, warmup: int) -> np.ndarray:
         for _ in range(warmup):
             call()
     times = np.empty((repetitions, len(calls)))
+    stages = np.zeros((repetitions, len(calls), len(STAGES)))
     for first in range(0, repetitions, BLOCK):
         for c, call in enumerate(calls):
             call(), call()
             for k in range(first, min(first + BLOCK, repetitions)):
                 start = time.perf_counter()
-                call()
+                result = call()
                 times[k, c] = time.perf_counter() - start
-    return times
+                stages[k, c] = getattr(result, "stage_s", stages[k, c])
+    return times, stages
 
 
 def summary(times: np.ndarray) -> dict:
@@ -126,7 +130,7 @@ def run_scene(bodies: int, rain_top: float, thread_counts: list[int], repetition
     phases = [BroadPhase(threads=t, margin=FALL_SPEED * SUBSTEP_DT) for t in thread_counts]
     calls = [functools.partial(phase.run, body_lo, body_hi, fluid, static_lo, static_hi, spheres)
              for phase in phases]
-    times = time_calls(calls, repetitions, warmup)
+    times, stages = time_calls(calls, repetitions, warmup)
     reference = calls[0]()
     rows = {}
     for column, (threads, call) in enumerate(zip(thread_counts, calls)):
@@ -134,7 +138,8 @@ def run_scene(bodies: int, rain_top: float, thread_counts: list[int], repetition
         identical = all(np.array_equal(getattr(result, f), getattr(reference, f))
                         for f in ("flags", "active", "sphere_offset", "sphere_count", "pairs"))
         rows[str(threads)] = {**summary(times[:, column]), **_counts(result), "threads_used": result.threads,
-                              "identical_to_1_thread": identical}
+                              "identical_to_1_thread": identical,
+                              "stage_median_ms": dict(zip(STAGES, 1e3 * np.median(stages[:, column], axis=0)))}
     one = np.median(times[:, 0])
     for column, threads in enumerate(thread_counts):
         rows[str(threads)]["speedup_vs_1"] = float(one / np.median(times[:, column]))
@@ -162,7 +167,7 @@ def run_benchmark(body_counts: list[int], rain_top: float, thread_counts: list[i
         "fluid": {"particles": len(particles), "occupied_cells": fluid.occupied_cell_count,
                   "cell_size_m": fluid.cell_size},
         "repetitions": repetitions,
-        "occupancy_build": summary(time_calls([build_occupancy], repetitions, warmup)[:, 0]),
+        "occupancy_build": summary(time_calls([build_occupancy], repetitions, warmup)[0][:, 0]),
         "scenes": [run_scene(b, rain_top, timed, repetitions, warmup, seed, particles, fluid) for b in body_counts],
     }
     report["machine"]["numba_threading_layer"] = _threading_layer()
@@ -197,11 +202,13 @@ def markdown(report: dict) -> str:
     for scene in report["scenes"]:
         lines += [f"## {scene['bodies']} bodies (up to {scene['rain_top_m']:g} m, {scene['static_boxes']} static "
                   f"boxes, margin {scene['margin_m'] * 1e3:.0f} mm)", "",
-                  "| threads | ran on | median ms | p90 ms | speed-up vs 1 | active | pairs | fluid | body | static | "
-                  "same result as 1 thread |",
-                  "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "| threads | ran on | median ms | p90 ms | speed-up vs 1 | stages ms: tests / pairs / flags / checks "
+                  "| active | pairs | fluid | body | static | same result as 1 thread |",
+                  "|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---|"]
         for threads, row in scene["broad_phase"].items():
-            lines.append(f"| {threads} | {row['threads_used']} | {row['median_ms']:.3f} | {row['p90_ms']:.3f} | {row['speedup_vs_1']:.2f} | "
+            stage = " / ".join(f"{row['stage_median_ms'][name]:.3f}" for name in STAGES)
+            lines.append(f"| {threads} | {row['threads_used']} | {row['median_ms']:.3f} | {row['p90_ms']:.3f} | "
+                         f"{row['speedup_vs_1']:.2f} | {stage} | "
                          f"{row['active_bodies']} | {row['pairs']} | {row['fluid_flagged']} | {row['body_flagged']} | "
                          f"{row['static_flagged']} | {'yes' if row['identical_to_1_thread'] else 'NO'} |")
         lines.append("")

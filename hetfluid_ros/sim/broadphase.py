@@ -317,6 +317,8 @@ class BroadPhaseResult:
     pairs: (p, 2) int32 overlapping body pairs (i < j), sorted; candidates for the narrow phase.
     wall_s: wall time of the broad phase [s].
     threads: CPU threads its loops ran on (see MIN_BODIES_PER_THREAD).
+    stage_s: wall time [s] of its stages: the per-body tests, the body pairs, the flags and
+        compaction (one thread), and the input checks before them (Python).
     """
 
     flags: np.ndarray
@@ -327,6 +329,7 @@ class BroadPhaseResult:
     pairs: np.ndarray
     wall_s: float
     threads: int = 1
+    stage_s: tuple = (0.0, 0.0, 0.0, 0.0)
 
     def active_sphere_indices(self, sphere_start) -> np.ndarray:
         """Indices of the active bodies' spheres in the full sphere array, in compacted order
@@ -397,13 +400,18 @@ class BroadPhase:
             awake = np.ones(n, dtype=bool) if awake is None else _as_per_body(awake, n, "awake", bool)
             if fluid is not None and not isinstance(fluid, FluidOccupancy):
                 raise ValueError(f"fluid must be a FluidOccupancy or None, got {type(fluid).__name__}")
+            t1 = time.perf_counter()
             tests = _BodyTests(lo, hi, self.margin, fluid, statics, threads)
             if tests.bad:
                 _as_boxes(lo, hi, "body_lo", "body_hi")  # raises, naming the argument and the box
+            t2 = time.perf_counter()
             pairs = tests.pairs(awake)
+            t3 = time.perf_counter()
             flags, active, offset, count, total = kernels.flag_bodies(tests.in_fluid, tests.on_static, awake, pairs,
                                                                       sphere_counts)
-        return BroadPhaseResult(flags, active, offset, count, int(total), pairs, time.perf_counter() - t0, threads)
+        t4 = time.perf_counter()
+        return BroadPhaseResult(flags, active, offset, count, int(total), pairs, t4 - t0, threads,
+                                (t2 - t1, t3 - t2, t4 - t3, (t1 - t0)))
 
     def _static_index(self, static_lo, static_hi) -> _StaticIndex:
         """The index of the static boxes, rebuilt only when they differ from the last call's

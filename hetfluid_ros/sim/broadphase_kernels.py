@@ -204,13 +204,15 @@ def _pack(x, y, z):
 def _prefix_sums(counts, first):
     """first[b] = counts[0] + ... + counts[b] (inclusive), in parallel blocks of SCAN_BLOCK."""
     blocks = (counts.shape[0] + SCAN_BLOCK - 1) // SCAN_BLOCK
-    block_total = np.zeros(blocks, np.int64)
+    block_start = np.empty(blocks + 1, np.int64)
     for k in prange(blocks):
         total = 0
         for b in range(k * SCAN_BLOCK, min((k + 1) * SCAN_BLOCK, counts.shape[0])):
             total += counts[b]
-        block_total[k] = total
-    block_start = np.cumsum(block_total) - block_total
+        block_start[k + 1] = total
+    block_start[0] = 0
+    for k in range(blocks):  # serial, no array expression: each would be one more parallel loop
+        block_start[k + 1] += block_start[k]
     for k in prange(blocks):
         total = block_start[k]
         for b in range(k * SCAN_BLOCK, min((k + 1) * SCAN_BLOCK, counts.shape[0])):
@@ -282,7 +284,7 @@ def build_grid(lo, hi, awake, extent, bounds):
             small_count += 1
         else:
             coords[i, 0] = -1
-    counts = np.zeros(table, np.int64)
+    counts = np.zeros(table, np.int64)  # a parallel fill: the table is ~BUCKETS_PER_BODY x n
     for i in range(n):
         if coords[i, 0] >= 0:
             counts[bucket[i]] += 1
@@ -369,27 +371,44 @@ def find_pairs(lo, hi, awake, extent, bounds):
     if n < 2:
         return np.empty((0, 2), np.int32)
     coords, layout, first, position, grid_key, grid_box, grid_body, grid_awake = build_grid(lo, hi, awake, extent, bounds)
-    everyone = np.arange(n)
+    # The O(n) bookkeeping below is written as serial loops: in a parallel function every numpy
+    # array expression becomes a parallel loop, and each wakes the pool and joins it again,
+    # which costs more than these few stores per body.
+    bodies, found_at, room = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    for i in range(n):
+        bodies[i], found_at[i], room[i] = i, i * PARTNER_SLOTS, PARTNER_SLOTS
     slots = np.empty(n * PARTNER_SLOTS, np.int64)
     counts = np.empty(n, np.int64)
-    _scan(everyone, lo, hi, awake, coords, layout, first, position, grid_key, grid_box, grid_body, grid_awake,
-          slots, everyone * PARTNER_SLOTS, np.full(n, PARTNER_SLOTS), counts)
-    crowded = np.flatnonzero(counts > PARTNER_SLOTS)
-    room = counts[crowded]
-    extra_at = np.cumsum(room) - room
-    extra = np.empty(room.sum(), np.int64)
-    if crowded.shape[0]:
+    _scan(bodies, lo, hi, awake, coords, layout, first, position, grid_key, grid_box, grid_body, grid_awake,
+          slots, found_at, room, counts)
+    crowded_count = extra_size = 0
+    for i in range(n):
+        if counts[i] > PARTNER_SLOTS:
+            crowded_count += 1
+            extra_size += counts[i]
+    extra = np.empty(extra_size, np.int64)
+    if crowded_count:
+        crowded, extra_at = np.empty(crowded_count, np.int64), np.empty(crowded_count, np.int64)
+        extra_room = np.empty(crowded_count, np.int64)
+        k = at = 0
+        for i in range(n):
+            if counts[i] > PARTNER_SLOTS:
+                crowded[k], extra_at[k], extra_room[k], found_at[i] = i, at, counts[i], at
+                at += counts[i]
+                k += 1
         _scan(crowded, lo, hi, awake, coords, layout, first, position, grid_key, grid_box, grid_body, grid_awake,
-              extra, extra_at, room, np.empty_like(room))
-    found_at = everyone * PARTNER_SLOTS  # where each body's partners are: slots, or extra if crowded
-    found_at[crowded] = extra_at
-    owned = np.zeros(n + 1, np.int64)  # pairs whose smaller id is each body, then their offsets
+              extra, extra_at, extra_room, np.empty(crowded_count, np.int64))
+    offsets = np.empty(n + 1, np.int64)  # pairs whose smaller id is each body, then their offsets
+    for i in range(n + 1):
+        offsets[i] = 0
     for i in range(n):
         found = extra if counts[i] > PARTNER_SLOTS else slots
         for k in range(found_at[i], found_at[i] + counts[i]):
-            owned[min(i, found[k]) + 1] += 1
-    offsets = np.cumsum(owned)
-    fill = offsets[:n].copy()
+            offsets[min(i, found[k]) + 1] += 1
+    fill = np.empty(n, np.int64)
+    for i in range(n):
+        offsets[i + 1] += offsets[i]
+        fill[i] = offsets[i]
     partner = np.empty(offsets[n], np.int64)
     for i in range(n):
         found = extra if counts[i] > PARTNER_SLOTS else slots
