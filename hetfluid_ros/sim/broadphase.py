@@ -395,7 +395,7 @@ class BroadPhase:
                 static_lo = static_hi = np.empty((0, 3))
             statics = self._static_index(static_lo, static_hi)
             sphere_counts = _as_per_body(sphere_counts, n, "sphere_counts", np.int64)
-            if np.any(sphere_counts < 0):
+            if n and sphere_counts.min() < 0:
                 raise ValueError("sphere_counts must be non-negative")
             awake = np.ones(n, dtype=bool) if awake is None else _as_per_body(awake, n, "awake", bool)
             if fluid is not None and not isinstance(fluid, FluidOccupancy):
@@ -415,13 +415,14 @@ class BroadPhase:
 
     def _static_index(self, static_lo, static_hi) -> _StaticIndex:
         """The index of the static boxes, rebuilt only when they differ from the last call's
-        (the static scene rarely changes; comparing is far cheaper than indexing)."""
-        lo, hi = _as_boxes(static_lo, static_hi, "static_lo", "static_hi")
+        (the static scene rarely changes; comparing is far cheaper than indexing, and boxes equal
+        to the last ones, which were checked, need no check)."""
         cached = self._statics
-        if cached is None or cached[0].shape != lo.shape or not (np.array_equal(cached[0], lo)
-                                                                  and np.array_equal(cached[1], hi)):
-            self._statics = cached = (lo, hi, _StaticIndex(lo, hi))
-        return cached[2]
+        if cached is not None and np.array_equal(static_lo, cached[0]) and np.array_equal(static_hi, cached[1]):
+            return cached[2]
+        lo, hi = _as_boxes(static_lo, static_hi, "static_lo", "static_hi")
+        self._statics = (lo, hi, _StaticIndex(lo, hi))
+        return self._statics[2]
 
 
 _warm = False
