@@ -19,8 +19,9 @@ The diffusion acts between fluid particles only (walls carry no density), like D
 between fluid pairs, and not on particles that have a wall sample within h: the single-sided
 wall pressure term (boundary.boundary_pair_force) holds a particle off the wall only while the
 first fluid layer is denser than the next, and diffusing that step away drained it (a resting
-column compacted toward its floor, 9% of its height in 1 s, measured at dx = 0.02 m); walls that
-carry a pressure of their own would let the diffusion reach them.
+column compacted toward its floor, 9% of its height in 1 s, measured at dx = 0.02 m). Lattice walls
+with a pressure of their own (``wall_pressure: lattice``) would allow it, but letting it reach them
+moved the H/15 impact figures both ways (docs/pressure.md), so those pairs stay out either way.
 
 The diffusion damps the high-frequency density (so pressure) noise of weakly compressible SPH.
 The continuity density also keeps free-surface particles at rest density: the kernel sum is short
