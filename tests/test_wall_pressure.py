@@ -1,8 +1,9 @@
 """Lattice walls with a pressure of their own (wall_pressure: lattice, sim/boundary.py): the floor
-supports the first fluid layer by pressure, at its rest height, and the wall load is the fluid's
-weight; Akinci's single term (the default 'none') lets the layer sink onto the hard wall margin at
-twice its hydrostatic pressure, and the margin holds part of the weight where no wall load shows
-it (negative control)."""
+supports the first fluid layer by pressure, at its rest height, the fluid next to a side wall
+has the pressure of its depth, and the wall load is the fluid's weight; Akinci's single term (the
+default 'none') lets the floor layer sink onto the hard wall margin at twice its hydrostatic
+pressure, compresses the fluid next to side walls, and lets the margin hold part of the weight
+where no wall load shows it (negative control)."""
 
 import numpy as np
 import pytest
@@ -17,15 +18,17 @@ DX = 0.02  # 5 x 5 x 10 particles: ~2 s CPU per column
 SETTLE, AVERAGE = 0.6, 0.2  # [s]
 
 
-def floor_layer(wall_pressure: str) -> tuple[float, float, float]:
+def settled_column(wall_pressure: str) -> tuple[float, float, float, float]:
     """(mean height of the first fluid layer above the floor [spacings], its mean pressure over the
-    exact rho0 g d at its depth, the vertical load on all wall samples over the fluid's weight),
-    averaged over the last AVERAGE s of SETTLE s."""
+    exact rho0 g d at its depth, the same for the fluid within a spacing of a side wall (more than
+    h below the surface and above the floor), the vertical load on all wall samples over the
+    fluid's weight), averaged over the last AVERAGE s of SETTLE s."""
     scene = load_scene("hydrostatic", {"spacing": DX, "wall_pressure": wall_pressure})
     world = World(scene.finalize("cpu"))
     m = world.model
     weight = world.state.count * m.particle_mass * 9.81
-    heights, ratios, loads = [], [], []
+    lo, hi = np.asarray(scene.static[0]["lo"]), np.asarray(scene.static[0]["hi"])
+    heights, ratios, side_ratios, loads = [], [], [], []
     while world.time < SETTLE:
         world.step_frame()
         if world.time > SETTLE - AVERAGE:
@@ -34,19 +37,26 @@ def floor_layer(wall_pressure: str) -> tuple[float, float, float]:
             surface = half_density_level(x, DX, m.h, m.particle_mass, m.rest_density)
             depth = surface - x[first, 2].mean()
             heights.append(x[first, 2].mean() / DX)
-            ratios.append(world.pressures()[first].mean() / (m.rest_density * 9.81 * depth))
+            p = world.pressures()
+            ratios.append(p[first].mean() / (m.rest_density * 9.81 * depth))
+            d = surface - x[:, 2]
+            wall = np.minimum(np.minimum(x[:, 0] - lo[0], hi[0] - x[:, 0]), np.minimum(x[:, 1] - lo[1], hi[1] - x[:, 1]))
+            side = (wall < DX) & (d > m.h) & (x[:, 2] - lo[2] > m.h)
+            side_ratios.append(p[side].sum() / (m.rest_density * 9.81 * d[side]).sum())
             loads.append(vertical_loads(world, scene.static[0])[1] / weight)
-    return float(np.mean(heights)), float(np.mean(ratios)), float(np.mean(loads))
+    return tuple(float(np.mean(v)) for v in (heights, ratios, side_ratios, loads))
 
 
 @pytest.mark.parametrize("wall_pressure", ["lattice", "none"])
-def test_the_floor_holds_the_first_layer_by_pressure_only_with_wall_pressure(wall_pressure):
-    height, ratio, load = floor_layer(wall_pressure)
-    if wall_pressure == "lattice":  # measured (CPU): 0.48 dx, 1.004, 0.994
+def test_walls_hold_the_fluid_by_pressure_only_with_wall_pressure(wall_pressure):
+    height, ratio, side, load = settled_column(wall_pressure)
+    if wall_pressure == "lattice":  # measured (CPU): 0.48 dx, 1.004, 1.038, 0.994
         assert height > 0.4  # rest: 0.5 spacing above the floor face
         assert ratio == pytest.approx(1.0, abs=0.1)
+        assert side == pytest.approx(1.0, abs=0.1)
         assert load == pytest.approx(1.0, abs=0.015)
-    else:  # negative control, Akinci's single term; measured: 0.29 dx, 2.09, 0.958
+    else:  # negative control, Akinci's single term; measured: 0.29 dx, 2.09, 1.72, 0.958
         assert height < WALL_MARGIN + 0.05  # on the hard margin
         assert ratio > 1.5
+        assert side > 1.3
         assert load < 0.975
