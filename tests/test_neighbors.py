@@ -51,11 +51,11 @@ def test_rows_hold_exactly_the_points_within_h_and_overflow_is_counted():
         near_w = np.flatnonzero(((wf - xf[i]) ** 2).sum(1, dtype=np.float32) < np.float32(h * h))
         assert sorted(entries[:nf[tid]]) == near_f.tolist() and sorted(entries[nf[tid]:]) == near_w.tolist()
     longest = int(nt.max())
-    assert not lst.overflowed() and lst.longest == longest
+    assert not lst.overflowed()
     lst.capacity = longest - 1  # negative control: a row that no longer fits is reported
     lst._resize(len(x_np))
     lst.build(fluid, x, bnd, _launches())
-    assert lst.overflowed() and r.total_count.numpy().max() <= longest
+    assert lst.overflowed() and lst.longest == longest and lst.rows.total_count.numpy().max() == longest - 1
 
 
 def _launches():

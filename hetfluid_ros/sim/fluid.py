@@ -352,10 +352,9 @@ class FluidSolver:
             gradient_corrections(self, state, self.gradient_corrections(n))
         self.launches.launch("compute_forces", compute_forces, n, [self.fluid_hash.id, state.x, state.v, state.rho,
                              state.p, self.neighbors.rows, bnd.positions, bnd.rho, bnd.p, bnd.psi, bnd.friction,
-                             per_particle,
-                             self._corr, m.particle_mass, m.h, m.gradient_correction, cfg.viscosity,
-                             cfg.surface_tension, cfg.surface_threshold, self.contact_range, self.contact_k, self.contact_c, m.gravity, self.tensile_eps,
-                             self.inv_w_dx, state.a])
+                             per_particle, self._corr, m.particle_mass, m.h, m.gradient_correction, cfg.viscosity,
+                             cfg.surface_tension, cfg.surface_threshold, self.contact_range, self.contact_k,
+                             self.contact_c, m.gravity, self.tensile_eps, self.inv_w_dx, state.a])
         if hooks is not None:
             hooks.fluid_accel(self, state)
 

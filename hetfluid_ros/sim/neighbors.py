@@ -158,7 +158,8 @@ def fill_fixed_neighbors(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), stat
                     rows.index[base + c * rows.slot_stride] = b
                 c += 1
     rows.total_count[tid] = wp.min(c, capacity)
-    wp.atomic_max(max_count, 0, c)  # max is order-independent: runs stay reproducible
+    if c > capacity:  # only then: a million same-address atomics per step would serialise on a GPU
+        wp.atomic_max(max_count, 0, c)  # max is order-independent: runs stay reproducible
 
 
 class FixedNeighborList:
@@ -174,9 +175,10 @@ class FixedNeighborList:
     bit-identical to walking the hash.
 
     Capacity is fixed per build so the build never reads back to the host. A row that would be
-    longer is truncated and its true length raises ``max_count``; the World checks
-    :meth:`overflowed` once a frame, and after one it calls :meth:`grow` and reruns the frame, so a
-    truncated row never ends up in a result. Past ``MAX_CAPACITY`` :meth:`grow` raises
+    longer is truncated and only then records its true length in ``max_count`` (no atomics in a
+    normal step); the World checks :meth:`overflowed` once a frame, and after one it calls
+    :meth:`grow` and reruns the frame, so a truncated row never ends up in a result. Past
+    ``MAX_CAPACITY`` :meth:`grow` raises
     :class:`NeighborOverflow`.
     """
 
@@ -186,7 +188,7 @@ class FixedNeighborList:
         full = lattice_neighbor_count(spacing, h)  # a full lattice neighbourhood, self included
         self.capacity = min(MAX_CAPACITY, int(math.ceil(1.5 * full / 4.0)) * 4)
         self.n = -1
-        self.longest = 0  # the longest row of the last overflowed() check
+        self.longest = 0  # the longest truncated row of the last overflowed() check (0: none)
         with wp.ScopedDevice(self.device):
             self.max_count = wp.zeros(1, dtype=int)
             self._resize(0)
