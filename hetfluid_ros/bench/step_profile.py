@@ -3,8 +3,8 @@
 Warms a scene up until its bodies touch something, then profiles a few frames. On a GPU the
 step is host-bound when the device activity total is far below the frame's wall time.
 
-``python -m hetfluid_ros.bench.step_profile [--scene teapot_rain] [--mode heterogeneous]
-[--device auto] [--warmup 20] [--frames 3] [--top 30]``
+``python -m hetfluid_ros.bench.step_profile [--scene teapot_rain] [--bodies N] [--mode heterogeneous]
+[--device auto] [--warmup 20] [--frames 3] [--top 30]`` (``--bodies``: the many_bodies scene's size, 16 s^2)
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import time
 import warp as wp
 
 from ..sim.device import resolve_device
-from ..sim.scenes import load_scene
+from ..sim.scenes import load_scene, many_bodies
 from ..sim.world import World
 
 
@@ -40,14 +40,18 @@ def device_activity(world: World, frames: int) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", default="teapot_rain")
+    p.add_argument("--bodies", type=int, help="many_bodies only: its size (16 s^2; default 10000)")
     p.add_argument("--mode", default="heterogeneous", choices=("heterogeneous", "gpu_all"))
     p.add_argument("--device", default="auto")
     p.add_argument("--warmup", type=int, default=20)
     p.add_argument("--frames", type=int, default=3)
     p.add_argument("--top", type=int, default=30)
     args = p.parse_args(argv)
+    if args.bodies is not None and args.scene != "many_bodies":
+        p.error("--bodies sizes the many_bodies scene only")
     device = resolve_device(args.device)
-    world = World(load_scene(args.scene).finalize(device), broad_phase=args.mode)
+    scene = many_bodies.scene(args.bodies) if args.bodies else load_scene(args.scene)
+    world = World(scene.finalize(device), broad_phase=args.mode)
     for _ in range(args.warmup):
         world.step_frame()
     wp.synchronize_device(device)
