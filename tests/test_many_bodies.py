@@ -77,3 +77,17 @@ def test_heterogeneous_equals_gpu_all_with_most_bodies_off_the_narrow_phase():
     assert gpu["active_fraction"] == 0.75 and gpu["free_fraction"] == 0.0  # every awake body, every substep
     assert het["active_fraction"] < 0.1 and het["free_fraction"] > 0.65  # the flyers fly free
     assert het["ips"] > 0 and gpu["ips"] > 0 and r["speedup_het_over_gpu_all"] > 0
+
+
+def test_static_solids_enter_the_broad_phase_as_their_own_boxes():
+    from hetfluid_ros.sim.broadphase import static_overlaps
+    from hetfluid_ros.sim.rigid.solver import RigidSolver
+
+    model = many_bodies.scene(64).finalize("cpu")
+    rigid = RigidSolver(model)
+    rigid._rebuild_static()
+    assert len(rigid.static_lo) == 7  # open tank: floor and 4 walls; the pool's 2 walls (no cubes of samples)
+    # a box resting on the floor touches it, one 1 mm above it does not (the solids are exact)
+    resting = np.array([[1.2, 0.7, 0.0], [1.2, 0.7, 0.001]]) - model.origin  # inside the 1.37 x 0.94 m tank
+    flags = static_overlaps(resting, resting + 0.04, rigid.static_lo, rigid.static_hi)
+    assert flags.tolist() == [True, False]
