@@ -60,3 +60,23 @@ def test_walls_hold_the_fluid_by_pressure_only_with_wall_pressure(wall_pressure)
         assert ratio > 1.5
         assert side > 1.3
         assert load < 0.975
+
+
+def test_lattice_walls_never_add_energy_to_a_resting_tank():
+    """The wall pressure is the derivative of the walls' own internal energy, so at viscosity 0
+    KE + PE of a tank starting at rest may only fall (a mirrored p_b = p_i, substituted in the
+    pair force, fails this: 1.96 J -> 2.80 J within the second; docs/pressure.md)."""
+    scene = load_scene("hydrostatic", {"spacing": DX, "wall_pressure": "lattice", "viscosity": 0.0})
+    world = World(scene.finalize("cpu"))
+    m = world.model
+
+    def energy():
+        x, v = world.positions().astype(np.float64), world.velocities().astype(np.float64)
+        return m.particle_mass * (0.5 * (v * v).sum() + 9.81 * x[:, 2].sum())
+
+    e0 = energy()
+    highest = -np.inf
+    while world.time < 1.0:
+        world.step_frame()
+        highest = max(highest, energy())
+    assert highest <= e0 + 1e-4 * abs(e0)
