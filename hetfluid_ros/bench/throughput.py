@@ -48,15 +48,22 @@ def run(device: str, counts=DEFAULT_COUNTS, min_wall: float = 0.5, example: bool
 
 
 def markdown(result: dict) -> str:
+    # on the CPU device the process CPU time is the idle machine's wall time: the figure to compare there
+    cpu = result["device"] == "cpu"
     lines = [f"Fluid-only throughput on {result['device_name']}", "",
              "| N (ours) | particle-steps/s | ms/step | ms/step, no graph | N (example_sph) | particle-steps/s | "
-             "ms/step | ratio |", "|---|---|---|---|---|---|---|---|"]
+             "ms/step | ratio |" + (" ours, per CPU s | example_sph, per CPU s | ratio (CPU s) |" if cpu else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|---|---|" if cpu else "")]
     for r in result["rows"]:
         o, e, d = r["ours"], r.get("warp_example_sph"), r.get("ours_direct")
         direct = f"{d['step_latency_ms']:.3f}" if d else "-"
-        lines.append(f"| {o['fluid_particles']:,} | {o['particle_steps_per_s']:.3g} | {o['step_latency_ms']:.3f} | {direct} | "
-                     + (f"{e['fluid_particles']:,} | {e['particle_steps_per_s']:.3g} | {e['step_latency_ms']:.3f} | "
-                        f"{r['ratio_vs_example']:.2f} |" if e else "- | - | - | - |"))
+        line = (f"| {o['fluid_particles']:,} | {o['particle_steps_per_s']:.3g} | {o['step_latency_ms']:.3f} | "
+                f"{direct} | " + (f"{e['fluid_particles']:,} | {e['particle_steps_per_s']:.3g} | "
+                                  f"{e['step_latency_ms']:.3f} | {r['ratio_vs_example']:.2f} |" if e else "- | - | - | - |"))
+        if cpu:
+            theirs = f"{e['particle_steps_per_cpu_s']:.3g} | {r['ratio_vs_example_cpu_s']:.2f} |" if e else "- | - |"
+            line += f" {o['particle_steps_per_cpu_s']:.3g} | {theirs}"
+        lines.append(line)
     return "\n".join(lines) + "\n"
 
 
