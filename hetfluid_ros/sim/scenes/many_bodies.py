@@ -13,10 +13,10 @@ the tank grows with s while the pool stays.
 - Flyers: 12 s^2 boxes in 12 layers of s x s, 12 cm apart. Layer k is thrown straight up at
   ``FLYER_SPEED`` * k / 11 m/s from 25, 35 or 45 cm (k // 4) and sits on one of the four spots of
   a 6 cm sub-lattice (k % 4), so no two flyers ever touch in flight: flyers of one spot start
-  10 cm apart and the higher one is the faster. They land between 0.23 s (k = 0) and 0.92 s
-  (k = 11), at 2.2 to 5 m/s. The flyers' square starts over the pool's corner, so that a
-  fifth of it lies over the pool on each axis (4% of its area; at least 10 cm from the tank's
-  walls): a few land on the pool walls or in the water.
+  10 cm apart and the higher one is the faster. They land between 0.22 s (k = 0) and 0.91 s
+  (k = 11), at 2.1 to 4.9 m/s. The flyers' square starts over the pool's corner, so that up to
+  a fifth of it lies over the pool on each axis (4% of its area; its corner stays 10 cm from the
+  tank's walls: 17% and 3% at s = 25): a few land on the pool walls or in the water.
 - Pool: 0.6 x 0.6 x 0.1 m of water in the tank's corner behind two 16 cm walls.
 """
 
