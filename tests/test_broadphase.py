@@ -87,10 +87,12 @@ def test_far_apart_clusters_and_huge_coordinates():
 
 
 def test_identical_boxes_all_pair():
-    lo = np.full((5, 3), -2.0)
+    """20 boxes in one spot: more partners per body than the first scan keeps (PARTNER_SLOTS)."""
+    lo = np.full((20, 3), -2.0)
     pairs = body_pairs(lo, lo.copy())
-    assert len(pairs) == 10
-    assert pairs.dtype == np.int32 and np.all(pairs[:, 0] < pairs[:, 1])
+    assert broadphase.kernels.PARTNER_SLOTS < 19
+    np.testing.assert_array_equal(pairs, brute_pairs(lo, lo))
+    assert len(pairs) == 190 and pairs.dtype == np.int32
 
 
 # -- static scene -----------------------------------------------------------------------------
@@ -302,3 +304,24 @@ def test_bad_run_inputs_name_the_argument(field, value, message):
 def test_bad_constructor_inputs_name_the_argument(make, message):
     with pytest.raises(ValueError, match=message):
         make()
+
+
+def test_automatic_thread_choice_follows_the_faster_and_probes_less_while_it_loses():
+    choice = broadphase._ThreadChoice()
+    assert choice.pick(1) == 1  # one thread allowed: nothing to choose
+    first = choice.pick(8)
+    choice.record(first, 1.0)
+    second = choice.pick(8)
+    choice.record(second, 0.1 if second == 8 else 1.0)
+    assert {first, second} == {1, 8}
+    picks = []
+    for _ in range(200):  # 8 threads stay faster: 1 thread is tried rarely, ever more rarely
+        t = choice.pick(8)
+        picks.append(t)
+        choice.record(t, 0.1 if t == 8 else 1.0)
+    probes = [k for k, t in enumerate(picks) if t == 1]
+    assert 1 <= len(probes) <= 4 and np.all(np.diff(probes) > choice.FIRST_INTERVAL)
+    for _ in range(64):  # now the cores are busy: 8 threads slow down past one thread, the new choice
+        t = choice.pick(8)
+        choice.record(t, 5.0 if t == 8 else 1.0)
+    assert [choice.pick(8) for _ in range(3)] == [1, 1, 1]

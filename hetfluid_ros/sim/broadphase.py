@@ -345,10 +345,11 @@ class BroadPhaseResult:
 class BroadPhase:
     """Flags bodies touching the fluid, other bodies or the static scene (paper §5.2).
 
-    threads: CPU threads of the per-body loops; None or 0 = every core numba sees
-        (``numba.get_num_threads()`` at import); more than that is capped (:attr:`threads`
-        holds the capped count). A call runs on at most one thread per MIN_BODIES_PER_THREAD
-        bodies. The results do not depend on it.
+    threads: CPU threads of the per-body loops; more than numba's pool (every core it sees,
+        ``numba.get_num_threads()`` at import) is capped (:attr:`threads` holds the capped count).
+        None or 0 = automatic: up to every core, each call on one thread or on all of them,
+        whichever its recent calls measured faster (:class:`_ThreadChoice`). A call runs on at most
+        one thread per MIN_BODIES_PER_THREAD bodies. The results do not depend on it.
     margin: [m] added to every side of every body box, e.g. max speed * dt so that one broad
         phase covers a whole frame of substeps.
     Construction compiles the kernels, or loads them from numba's cache (:func:`warm_up`).
@@ -357,6 +358,7 @@ class BroadPhase:
     def __init__(self, threads: int | None = None, margin: float = 0.0):
         self.threads = threads
         self.margin = _non_negative(margin, "margin")
+        self._choice = _ThreadChoice()
         self._statics = None  # (lo, hi, _StaticIndex) of the last static boxes
         warm_up()
 
@@ -366,7 +368,8 @@ class BroadPhase:
 
     @threads.setter
     def threads(self, threads: int | None) -> None:
-        if threads is None or (not isinstance(threads, bool) and threads == 0):
+        self.automatic = threads is None or (not isinstance(threads, bool) and threads == 0)
+        if self.automatic:
             threads = kernels.core_count()
         if isinstance(threads, bool) or int(threads) != threads or threads < 1:
             raise ValueError(f"threads must be a positive integer (or 0 for every core), got {threads!r}")
@@ -386,6 +389,8 @@ class BroadPhase:
         t0 = time.perf_counter()
         n = np.shape(body_lo)[0] if np.ndim(body_lo) == 2 else 0
         threads = _threads_for(n, self.threads)
+        if self.automatic:
+            threads = self._choice.pick(threads)
         with kernels.PARALLEL_LOCK:
             lo = np.ascontiguousarray(body_lo, dtype=np.float64)
             hi = np.ascontiguousarray(body_hi, dtype=np.float64)
@@ -410,6 +415,8 @@ class BroadPhase:
             flags, active, offset, count, total = kernels.flag_bodies(tests.in_fluid, tests.on_static, awake, pairs,
                                                                       sphere_counts)
         t4 = time.perf_counter()
+        if self.automatic:
+            self._choice.record(threads, (t4 - t1) / max(n, 1))
         return BroadPhaseResult(flags, active, offset, count, int(total), pairs, t4 - t0, threads,
                                 (t2 - t1, t3 - t2, t4 - t3, (t1 - t0)))
 
@@ -423,6 +430,56 @@ class BroadPhase:
         lo, hi = _as_boxes(static_lo, static_hi, "static_lo", "static_hi")
         self._statics = (lo, hi, _StaticIndex(lo, hi))
         return self._statics[2]
+
+
+class _ThreadChoice:
+    """Automatic thread count: one thread or all of them (``most``), whichever measured faster.
+
+    Each call's time per body is averaged per choice. On cores of its own the pool scales; on
+    cores that other processes hold, each parallel loop waits for the workers' time slices (the
+    many_bodies scene, 2,304 bodies on the shared 2-core machine: 767 ms of broad phase per
+    frame on 2 threads against 56 ms on one). The other choice is tried again after
+    ``interval`` calls, its average replaced by that call's time; each time it loses, the
+    interval doubles (up to MAX_INTERVAL), so a losing probe costs little; when it wins, it
+    becomes the choice.
+    """
+
+    FIRST_INTERVAL, MAX_INTERVAL = 64, 4096
+    SMOOTHING = 0.25  # weight of the newest call in the running averages
+
+    def __init__(self):
+        self.cost: dict = {}  # threads -> running average of seconds per body
+        self.interval = self.FIRST_INTERVAL
+        self.calls = 0
+        self._probe = None  # the choice being tried again this call
+
+    def pick(self, most: int) -> int:
+        """The thread count for the next call, 1 or ``most``."""
+        if most == 1:
+            return 1
+        for threads in (1, most):
+            if threads not in self.cost:
+                return threads
+        best = min((1, most), key=self.cost.__getitem__)
+        self.calls += 1
+        self._probe = None
+        if self.calls % self.interval == 0:
+            self._probe = most if best == 1 else 1
+            return self._probe
+        return best
+
+    def record(self, threads: int, seconds_per_body: float) -> None:
+        """The time per body [s] of a call that ran on ``threads``."""
+        old = self.cost.get(threads)
+        if old is None or self._probe == threads:  # a probe replaces its choice's stale average
+            self.cost[threads] = seconds_per_body
+        else:
+            self.cost[threads] = old + self.SMOOTHING * (seconds_per_body - old)
+        if self._probe == threads:
+            won = all(seconds_per_body < c for t, c in self.cost.items() if t != threads)
+            self.interval = self.FIRST_INTERVAL if won else min(2 * self.interval, self.MAX_INTERVAL)
+            self.calls = 0
+            self._probe = None
 
 
 _warm = False

@@ -110,9 +110,10 @@ class SolverConfig:
                               "the GPU narrow phase, the rest fly free (one launch per window); 'gpu_all': every "
                               "body, every step",
                               choices=("heterogeneous", "gpu_all"))
-    broad_phase_threads: float = _param(0.0, "CPU threads of the broad phase's per-body loops (numba); 0 = every "
-                                        "core numba sees (numba.get_num_threads()); rounded down, and capped at "
-                                        "that count; the flags do not depend on it", "", 0.0, 1024.0)
+    broad_phase_threads: float = _param(0.0, "CPU threads of the broad phase's per-body loops (numba), rounded "
+                                        "down and capped at the cores numba sees; 0 = automatic: up to every "
+                                        "core (numba.get_num_threads()), each call on one thread or all, "
+                                        "whichever measured faster; the flags do not depend on it", "", 0.0, 1024.0)
     broad_phase_interval: float = _param(0.0, "time between CPU broad phases (body AABBs widened by 1.5x their travel "
                                          "over it); 0 = one fluid CFL step", "s", 0.0, 1.0)
     graph_capture: str = _param("on", "'on': a frame's equal fluid steps (no bodies, WCSPH) run as one captured graph "
