@@ -3,10 +3,12 @@
 Walking the hash grid visits 27 cells, about 7 times more candidates than lie within h (216
 against 30 at h = 2 dx); a list pays that walk once per step however many passes read it.
 
-:class:`FixedNeighborList` (WCSPH: the density and the force pass) holds, per fluid particle, the
-fluid particles and static boundary samples within h in fixed-length rows in the fluid hash's
-cell order, built in one launch with no read back to the host; a row too long for its capacity is
-detected once a frame and the frame rerun with longer rows (never a truncated sum in a result).
+:class:`FixedNeighborList` (WCSPH: density, forces, delta-SPH's two passes, the per-particle
+gradient correction) holds, per fluid particle, the fluid particles and static boundary samples
+within h in fixed-length rows in the fluid hash's cell order, built in one launch with no read
+back to the host (the static walk only where :class:`.boundary.WallCells` says a sample can be
+within h); a row too long for its capacity is detected once a frame and the frame rerun with
+longer rows (never a truncated sum in a result).
 
 :class:`NeighborList` (DFSPH: 2 passes per Jacobi iteration) is flat (CSR: count, offset, index)
 and stores the kernel gradient of each pair beside its index, so an iteration is one contiguous
