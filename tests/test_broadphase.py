@@ -5,11 +5,11 @@ Coordinates are rounded to multiples of 1/8 in most scenes so that exact touchin
 often and is representable exactly in float64.
 """
 
-import numba
 import numpy as np
 import pytest
 
 from hetfluid_ros.sim import broadphase
+from hetfluid_ros.sim.broadphase_kernels import core_count
 from hetfluid_ros.sim.broadphase import (FLAG_BODY, FLAG_FLUID, FLAG_STATIC, BroadPhase, FluidOccupancy,
                                          body_pairs, static_overlaps)
 
@@ -182,7 +182,7 @@ def test_run_flags_match_brute_force(seed, threads, monkeypatch):
     fluid = FluidOccupancy.from_positions(particles, 0.6, padding=0.1)
     margin = 0.05
     result = BroadPhase(threads=threads, margin=margin).run(lo, hi, fluid, static_lo, static_hi, counts)
-    assert result.threads == min(threads, numba.config.NUMBA_NUM_THREADS)
+    assert result.threads == min(threads, core_count())
     wide_lo, wide_hi = lo - margin, hi + margin
     pairs = brute_pairs(wide_lo, wide_hi)
     in_pair = np.zeros(len(lo), dtype=bool)
@@ -221,14 +221,14 @@ def test_results_do_not_depend_on_thread_count():
     results = [BroadPhase(threads=threads, margin=0.02).run(lo, hi, fluid, static_lo, static_hi, counts)
                for threads in (1, 2)]
     assert len(results[0].pairs) > 100 and len(set(results[0].flags.tolist())) > 3
-    assert [r.threads for r in results] == [1, min(2, numba.config.NUMBA_NUM_THREADS)]
+    assert [r.threads for r in results] == [1, min(2, core_count())]
     for field in ("flags", "active", "sphere_offset", "sphere_count", "pairs"):
         np.testing.assert_array_equal(getattr(results[1], field), getattr(results[0], field))
     assert results[1].total_active_spheres == results[0].total_active_spheres
 
 
 def test_thread_count_defaults_to_every_core_and_is_capped():
-    cores = numba.config.NUMBA_NUM_THREADS
+    cores = core_count()
     assert BroadPhase().threads == BroadPhase(threads=0).threads == cores
     assert BroadPhase(threads=cores + 5).threads == cores
     assert BroadPhase(threads=1).threads == 1

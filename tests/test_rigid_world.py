@@ -3,10 +3,10 @@ heterogeneous vs gpu_all trajectories, rollback on non-finite bodies, scene 'bod
 
 import math
 
-import numba
 import numpy as np
 import pytest
 
+from hetfluid_ros.sim.broadphase_kernels import core_count
 from hetfluid_ros.sim.config import SolverConfig
 from hetfluid_ros.sim.model import ModelBuilder
 from hetfluid_ros.sim.rigid import MeshError
@@ -194,4 +194,4 @@ def test_resting_body_falls_asleep_and_wakes_when_touched():
 
 def test_broad_phase_threads_come_from_the_config():
     assert fluid_world(broad_phase_threads=1).rigid.broad.threads == 1
-    assert fluid_world().rigid.broad.threads == numba.config.NUMBA_NUM_THREADS  # 0: every core
+    assert fluid_world().rigid.broad.threads == core_count()  # 0: every core

@@ -108,7 +108,8 @@ def machine() -> dict:
         pass
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {"cpu_model": model, "cpu_count": os.cpu_count(), "cores_available": cores,
-            "numba_threads": core_count(), "numba_threading_layer": _threading_layer(),
+            "numba_threads": core_count(), "numba_pool": numba.config.NUMBA_NUM_THREADS,
+            "numba_threading_layer": _threading_layer(),
             "python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
             "load_average_1min": os.getloadavg()[0]}
 
@@ -188,7 +189,8 @@ def markdown(report: dict) -> str:
     m, fluid = report["machine"], report["fluid"]
     lines = [f"# Broad-phase thread scaling (`broadphase_bench`)", "",
              f"Machine: **{m['cpu_model']}**, {m['cpu_count']} CPUs ({m['cores_available']} available, "
-             f"numba {m['numba']} with {m['numba_threads']} threads, layer {m['numba_threading_layer']}); "
+             f"numba {m['numba']}: {m['numba_threads']} threads usable of a pool of {m['numba_pool']}, layer "
+             f"{m['numba_threading_layer']}); "
              f"load average {m['load_average_1min']:.2f} at start, {m['load_average_1min_at_end']:.2f} at end "
              f"(other processes on a shared machine slow the runs with more threads most)."]
     if report["threads_dropped"]:

@@ -19,6 +19,7 @@ Array layouts: boxes are (n, 3) float64, C order (one body's corner is one cache
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
 
 import numba
@@ -41,8 +42,10 @@ PARALLEL_LOCK = threading.RLock()
 
 
 def core_count() -> int:
-    """Threads numba launched (its pool: one per core it sees); the most :func:`threads` allows."""
-    return int(numba.config.NUMBA_NUM_THREADS)
+    """The most threads the broad phase uses: numba's pool (one per CPU of the machine), but no
+    more than the CPUs this process may run on (a container's affinity mask can be smaller)."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else numba.config.NUMBA_NUM_THREADS
+    return max(1, min(int(numba.config.NUMBA_NUM_THREADS), cpus))
 
 
 @contextlib.contextmanager
