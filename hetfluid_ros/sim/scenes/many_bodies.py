@@ -19,8 +19,8 @@ the tank grows with s while the pool stays.
   tank's walls: 17% and 3% at s = 25): a few land on the pool walls or in the water.
 - Pool: 0.6 x 0.6 x 0.1 m of water in the tank's corner behind two 16 cm walls.
 
-Phases (576 bodies, CPU device): the bed is asleep at 0.217 s, when the first layer lands; a few
-percent of the bodies touch anything until ~0.5 s (the benchmarks time this phase); after the
+Phases (576 bodies, CPU device): the bed is asleep at 0.217 s, when the first layer lands; few of
+the bodies touch anything (under 10% until ~0.5 s; the benchmarks time this phase); after the
 last landing up to three boxes share a spot and settle slowly: at 1.5 s 78% are awake and
 touching (no body out of the tank, no energy gain, the deepest sphere overlap 0.32 radii).
 """
