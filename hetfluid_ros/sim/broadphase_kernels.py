@@ -228,7 +228,7 @@ def build_grid(lo, hi, awake, extent, bounds):
     """Uniform grid over the bodies, hashed into a table of about BUCKETS_PER_BODY buckets per body.
 
     The cell is the widest body no larger than twice the median extent (estimated on at most
-    ~1024 bodies: the cell sets only the speed, never the result), grown so that at most
+    ~256 bodies: the cell sets only the speed, never the result), grown so that at most
     MAX_LARGE_BODIES stay wider. Every other ("small") body is at most one cell wide, so two
     overlapping small bodies have the cells of their ``lo`` corners at most one apart on each
     axis. The grid's z is the world axis with the fewest cells and never wraps (see _bucket);
@@ -243,7 +243,7 @@ def build_grid(lo, hi, awake, extent, bounds):
     grid_awake (s,)).
     """
     n = lo.shape[0]
-    sample = np.sort(extent[::max(1, n // 1024)])
+    sample = np.sort(extent[::max(1, n // 256)])
     limit = sample[(sample.shape[0] - 1) // 2] + sample[sample.shape[0] // 2]  # twice the median
     cell = 0.0
     wider = 0
@@ -319,16 +319,21 @@ def _scan(bodies, lo, hi, awake, coords, layout, first, position, grid_key, grid
           out, out_at, room, counts):
     """For each body i = bodies[t]: the bodies whose boxes overlap its box, each pair of bodies
     found from one side only, pairs of two sleepers skipped. The first room[t] ids go to
-    out[out_at[t]:], unordered; counts[t] = how many there are.
+    out[out_at[t]:], unordered; counts[t] = how many there are. An empty ``bodies`` scans every
+    body, t = i, with PARTNER_SLOTS places at out[i * PARTNER_SLOTS:] (out_at and room unused).
 
     A small body looks at its cell's later bodies, the cell above, and the other 12 forward
     neighbour cells (_FORWARD_COLUMNS); a large body tests every small body and the later large
     ones. The loop body is written out: helpers taking arrays would count their references on
     every call, which doubled the time."""
     x_mask, y_mask, y_bits, z_cells = layout[0], layout[1], layout[2], layout[3]
-    for t in prange(bodies.shape[0]):
-        i = bodies[t]
-        found, at, limit, wake = 0, out_at[t], room[t], awake[i]
+    every = bodies.shape[0] == 0
+    for t in prange(lo.shape[0] if every else bodies.shape[0]):
+        if every:
+            i, at, limit = t, t * PARTNER_SLOTS, PARTNER_SLOTS
+        else:
+            i, at, limit = bodies[t], out_at[t], room[t]
+        found, wake = 0, awake[i]
         x0, y0, z0, x1, y1, z1 = lo[i, 0], lo[i, 1], lo[i, 2], hi[i, 0], hi[i, 1], hi[i, 2]
         if coords[i, 0] < 0:
             for j in range(lo.shape[0]):
@@ -377,15 +382,15 @@ def find_pairs(lo, hi, awake, extent, bounds):
     # The O(n) bookkeeping below is written as serial loops: in a parallel function every numpy
     # array expression becomes a parallel loop, and each wakes the pool and joins it again,
     # which costs more than these few stores per body.
-    bodies, found_at, room = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
-    for i in range(n):
-        bodies[i], found_at[i], room[i] = i, i * PARTNER_SLOTS, PARTNER_SLOTS
+    nothing = np.empty(0, np.int64)
     slots = np.empty(n * PARTNER_SLOTS, np.int64)
     counts = np.empty(n, np.int64)
-    _scan(bodies, lo, hi, awake, coords, layout, first, position, grid_key, grid_box, grid_body, grid_awake,
-          slots, found_at, room, counts)
+    _scan(nothing, lo, hi, awake, coords, layout, first, position, grid_key, grid_box, grid_body, grid_awake,
+          slots, nothing, nothing, counts)
+    found_at = np.empty(n, np.int64)  # where each body's partners are: slots, or extra if crowded
     crowded_count = extra_size = 0
     for i in range(n):
+        found_at[i] = i * PARTNER_SLOTS
         if counts[i] > PARTNER_SLOTS:
             crowded_count += 1
             extra_size += counts[i]
