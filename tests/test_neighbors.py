@@ -10,6 +10,7 @@ from hetfluid_ros.sim import neighbors
 from hetfluid_ros.sim.boundary import WallCells, near_wall, wall_cells
 from hetfluid_ros.sim.config import SolverConfig
 from hetfluid_ros.sim.hashing import SpatialHash
+from hetfluid_ros.sim.kernels import spiky
 from hetfluid_ros.sim.model import ModelBuilder
 from hetfluid_ros.sim.world import SimulationDiverged, World
 
@@ -127,3 +128,53 @@ def test_wall_cells_never_miss_a_sample_within_h(offset):
     d2 = ((q[:, None, :] - samples.astype(np.float32)[None]) ** 2).sum(-1).min(1)
     assert flagged[d2 < h * h].all()  # never "no wall" where a sample is within h
     assert (~flagged).sum() > 1000  # and it does rule out most of the far queries
+
+
+@wp.kernel
+def _walked_density(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), static_grid: wp.uint64,
+                    xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float), mass: float, h: float, scale: float,
+                    walls_first: int, rho: wp.array(dtype=float)):
+    """The density as the passes computed it before the rows: two hash walks (fluid, then walls)."""
+    i = wp.tid()
+    xi = x[i]
+    fluid = float(0.0)
+    q = wp.hash_grid_query(fluid_grid, xi, h)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        fluid += mass * spiky(wp.length_sq(xi - x[j]), h)
+    walls = float(0.0)
+    qb = wp.hash_grid_query(static_grid, xi, h)
+    b = int(0)
+    while wp.hash_grid_query_next(qb, b):
+        walls += psi[b] * spiky(wp.length_sq(xi - xb[b]), h)
+    total = float(0.0)
+    if walls_first:  # the negative control: the same terms, summed in another order
+        total = walls
+        q2 = wp.hash_grid_query(fluid_grid, xi, h)
+        while wp.hash_grid_query_next(q2, j):
+            total += mass * spiky(wp.length_sq(xi - x[j]), h)
+    else:
+        total = fluid
+        qb2 = wp.hash_grid_query(static_grid, xi, h)
+        while wp.hash_grid_query_next(qb2, b):
+            total += psi[b] * spiky(wp.length_sq(xi - xb[b]), h)
+    rho[i] = scale * total
+
+
+def test_row_sums_are_the_hash_walk_sums_bit_for_bit():
+    """The rows hold the walk's non-zero terms in the walk's order, so the density is unchanged to
+    the last bit; summing the same terms in another order is not (the test can tell)."""
+    world = _tank()
+    for _ in range(3):
+        world.step_frame()  # a moving, mixed state, not the fresh lattice
+    s, m, bnd = world.solver, world.model, world.solver.boundary
+    s.evaluate(world.state)
+    out = []
+    for walls_first in (0, 1):
+        rho = wp.zeros(world.state.count, dtype=float, device="cpu")
+        wp.launch(_walked_density, world.state.count, [s.fluid_hash.id, world.state.x, bnd.table.id, bnd.positions,
+                                                       bnd.psi, m.particle_mass, m.h, m.density_scale, walls_first,
+                                                       rho], device="cpu")
+        out.append(rho.numpy())
+    assert np.array_equal(world.state.rho.numpy(), out[0])
+    assert not np.array_equal(world.state.rho.numpy(), out[1])
