@@ -193,6 +193,10 @@ def test_unheld_count_is_exact_on_the_lattice():
         assert containment.unheld_count(lo, hi, dx, regions) == int((~held).sum())
 
     check()
+    # a region whose face passes through a lattice plane (x = 0.01 here, up to rounding): once
+    # counted 72 against the sampled 90, the two computing the coordinate in different orders
+    check.hypothesis.inner_test(((0.0, 0.0, 0.0), (0.1, 0.125, 0.125)),
+                                [((0.0, 0.0, 0.0), (0.125, 0.125, 0.0625)), ((0.0, 0.0, 0.0), (0.01, 0.125, 0.125))], 0.02)
 
 
 def test_garbage_mesh_has_a_real_reason(tmp_path):

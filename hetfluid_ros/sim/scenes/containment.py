@@ -125,7 +125,8 @@ def unheld_count(lo, hi, spacing: float, regions: list[Region]) -> int | None:
                     for c in (cut - 1, cut, cut + 1):  # exactly as sampled, whatever the rounding above
                         cuts.add(min(max(c, 0), counts[k]))
         cuts = np.array(sorted(cuts))
-        reps.append(lo[k] + (cuts[:-1] + 0.5) * spacing)
+        # the same arithmetic as sampling.fluid_box, so a point on a region's face is in or out alike
+        reps.append(0.5 * (box_lo[k] + hi[k]) + (cuts[:-1] - 0.5 * (counts[k] - 1)) * spacing)
         lengths.append(np.diff(cuts))
     if math.prod(len(r) for r in reps) > MAX_CELLS:
         return None
