@@ -175,10 +175,10 @@ def flag_bodies(in_fluid, on_static, awake, pairs, sphere_counts):
 BUCKETS_PER_BODY = 8  # hash table size per small body: fewer bucket mates against more table to scan
 PARTNER_SLOTS = 8  # partners kept per body in the first pass; a body with more is scanned again
 SCAN_BLOCK = 4096  # buckets per block of the parallel prefix sum
-# Forward neighbour columns (dx, dy), each searched over dz = -1..1. With the own cell's later
-# bodies and the cell above, these are the 13 lexicographically positive neighbour cells: every
-# pair of distinct neighbouring cells is visited from exactly one side.
-_FORWARD_COLUMNS = ((0, 1), (1, -1), (1, 0), (1, 1))
+# The neighbour cells a small body scans (_scan): its own cell's later bodies, the cell above, and
+# the forward columns (dx, dy) = (0, 1), (1, -1), (1, 0), (1, 1) over dz = -1..1. These are the 13
+# lexicographically positive neighbours: every pair of distinct neighbouring cells is visited from
+# exactly one side.
 
 
 @njit(**_SERIAL)
@@ -323,14 +323,16 @@ def _scan(bodies, lo, hi, awake, coords, layout, first, position, grid_key, grid
     body, t = i, with PARTNER_SLOTS places at out[i * PARTNER_SLOTS:] (out_at and room unused).
 
     A small body looks at its cell's later bodies, the cell above, and the other 12 forward
-    neighbour cells (_FORWARD_COLUMNS); a large body tests every small body and the later large
+    neighbour cells (see above); a large body tests every small body and the later large
     ones. The loop body is written out: helpers taking arrays would count their references on
     every call, which doubled the time."""
     x_mask, y_mask, y_bits, z_cells = layout[0], layout[1], layout[2], layout[3]
     every = bodies.shape[0] == 0
-    for t in prange(lo.shape[0] if every else bodies.shape[0]):
-        if every:
-            i, at, limit = t, t * PARTNER_SLOTS, PARTNER_SLOTS
+    scanned = lo.shape[0] if every else bodies.shape[0]
+    for t in prange(scanned):  # no `continue` or tuple lookups inside: either keeps numba from parallelising
+        if every:  # int64 like the ids in ``bodies`` (a prange index is unsigned: mixed, they type as float)
+            i = np.int64(t)
+            at, limit = i * PARTNER_SLOTS, PARTNER_SLOTS
         else:
             i, at, limit = bodies[t], out_at[t], room[t]
         found, wake = 0, awake[i]
@@ -343,27 +345,27 @@ def _scan(bodies, lo, hi, awake, coords, layout, first, position, grid_key, grid
                     if found < limit:
                         out[at + found] = j
                     found += 1
-            counts[t] = found
-            continue
-        x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
-        key = _pack(x, y, z)
-        for column in range(len(_FORWARD_COLUMNS) + 1):
-            if column == 0:  # later bodies of the own cell, then the cell above: dz 0 or 1
-                own = _bucket(x, y, z, x_mask, y_mask, y_bits, z_cells)
-                start, stop, column_key, lowest = position[i] + 1, first[own + 2], key, 0
-            else:
-                dx, dy = _FORWARD_COLUMNS[column - 1]
-                below = _bucket(x + dx, y + dy, z - 1, x_mask, y_mask, y_bits, z_cells)
-                start, stop, lowest = first[below], first[below + 3], -1
-                column_key = key + _pack(dx, dy + 1, 0) - _pack(0, 1, 0)  # dy may be -1: no negative shift
-            for p in range(start, stop):
-                dz = grid_key[p] - column_key
-                if lowest <= dz <= 1 and (wake or grid_awake[p]) \
-                        and grid_box[p, 0] <= x1 and x0 <= grid_box[p, 3] and grid_box[p, 1] <= y1 \
-                        and y0 <= grid_box[p, 4] and grid_box[p, 2] <= z1 and z0 <= grid_box[p, 5]:
-                    if found < limit:
-                        out[at + found] = grid_body[p]
-                    found += 1
+        else:
+            x, y, z = coords[i, 0], coords[i, 1], coords[i, 2]
+            key = _pack(x, y, z)
+            for column in range(5):
+                if column == 0:  # later bodies of the own cell, then the cell above: dz 0 or 1
+                    own = _bucket(x, y, z, x_mask, y_mask, y_bits, z_cells)
+                    start, stop, column_key, lowest = position[i] + 1, first[own + 2], key, 0
+                else:  # the forward columns (dx, dy) = (0, 1), (1, -1), (1, 0), (1, 1), dz -1..1
+                    dx = 0 if column == 1 else 1
+                    dy = 1 if column == 1 else column - 3
+                    below = _bucket(x + dx, y + dy, z - 1, x_mask, y_mask, y_bits, z_cells)
+                    start, stop, lowest = first[below], first[below + 3], -1
+                    column_key = key + _pack(dx, dy + 1, 0) - _pack(0, 1, 0)  # dy may be -1: no negative shift
+                for p in range(start, stop):
+                    dz = grid_key[p] - column_key
+                    if lowest <= dz <= 1 and (wake or grid_awake[p]) \
+                            and grid_box[p, 0] <= x1 and x0 <= grid_box[p, 3] and grid_box[p, 1] <= y1 \
+                            and y0 <= grid_box[p, 4] and grid_box[p, 2] <= z1 and z0 <= grid_box[p, 5]:
+                        if found < limit:
+                            out[at + found] = grid_body[p]
+                        found += 1
         counts[t] = found
 
 
