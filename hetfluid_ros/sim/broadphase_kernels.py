@@ -247,11 +247,9 @@ def build_grid(lo, hi, awake, extent, bounds):
     limit = sample[(sample.shape[0] - 1) // 2] + sample[sample.shape[0] // 2]  # twice the median
     cell = 0.0
     wider = 0
-    for i in range(n):
-        if extent[i] <= limit:
-            cell = max(cell, extent[i])
-        else:
-            wider += 1
+    for i in prange(n):  # reductions: the widest body within the limit, and how many exceed it
+        cell = max(cell, extent[i] if extent[i] <= limit else 0.0)
+        wider += extent[i] > limit
     if wider > MAX_LARGE_BODIES:  # the (MAX_LARGE_BODIES + 1)-th widest body sets the cell
         widest = np.sort(extent[extent > limit])
         cell = max(cell, widest[wider - MAX_LARGE_BODIES - 1])
