@@ -10,10 +10,11 @@ keeps the machine code in ``__pycache__`` (seconds, once per machine and source 
 :func:`warm_up` pays it up front, before any timed or real-time window.
 
 Every iteration reads shared inputs and writes only its own body's outputs, so the results do
-not depend on the thread count. The float arithmetic is written operation for operation as the
-documented test (no fastmath), so the flags are exact.
+not depend on the thread count. The float arithmetic follows the closed-box predicates operation
+for operation (no fastmath), so the flags equal tests/test_broadphase.py's brute-force references.
+Only serial stretches are O(n) bookkeeping (the grid's counting sort, grouping pairs).
 
-Array layouts: boxes are (n, 3) float64, C order (one body's corner is one cache line).
+Array layouts: boxes are (n, 3) float64, C order (a body's six corner values lie together).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ _PARALLEL = dict(parallel=True, nogil=True, cache=True)
 BITS_PER_AXIS = 21  # three grid cell coordinates packed into one int64 key
 MAX_CELLS_PER_AXIS = (1 << BITS_PER_AXIS) - 2  # one spare cell on each side for neighbour offsets
 CELL_INFLATION = 1.0 + 1e-6  # keeps "overlap => neighbouring cells" true under rounding
-MAX_LARGE_BODIES = 64  # bodies wider than the grid cell, tested against every later body instead
+MAX_LARGE_BODIES = 64  # at most this many bodies wider than the grid cell: tested against all bodies instead
 
 # numba's fallback 'workqueue' threading layer aborts the process if two threads enter parallel
 # code at once; the broad phase may run on a worker thread while another thread pairs bodies.
