@@ -45,6 +45,8 @@ class PenetrationProbe:
 
     def __init__(self, world: World):
         self.max_depth = 0.0
+        # it reads the depth on the host at every contact substep, which a captured substep would only record
+        world.model.config.graph_capture = "off"
         rigid = world.rigid
         original = rigid.post_fluid
 
