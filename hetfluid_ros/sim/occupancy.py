@@ -57,7 +57,8 @@ class DeviceOccupancy:
         self.device = wp.get_device(device)
         self.max_cells = int(max_cells)
         self._bounds = wp.zeros(7, dtype=int, device=self.device)
-        self._init = np.array([_BIG] * 3 + [-_BIG] * 3 + [0], np.int32)
+        # the bounds' start values stay on the device: each build resets them with a device copy, not an upload
+        self._init = wp.array(np.array([_BIG] * 3 + [-_BIG] * 3 + [0], np.int32), dtype=int, device=self.device)
         self._occupied = wp.zeros(1, dtype=wp.uint8, device=self.device)
 
     def build(self, positions: wp.array, cell_size: float, padding: float = 0.0) -> FluidOccupancy:
@@ -65,7 +66,7 @@ class DeviceOccupancy:
         n, d = positions.shape[0], self.device
         if n == 0:
             return FluidOccupancy(np.zeros((0, 3), np.int64), cell_size, padding=padding, max_cells=self.max_cells)
-        self._bounds.assign(self._init)
+        wp.copy(self._bounds, self._init)
         wp.launch(cell_bounds, n, [positions, wp.float64(cell_size), wp.float64(2.0**30), self._bounds], device=d)
         bounds = self._bounds.numpy().astype(np.int64)
         if bounds[6]:

@@ -491,6 +491,31 @@ def integrate_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v
         wp.atomic_add(bad_count, 0, 1)
 
 
+PACKED_STATE_COLUMNS = 14  # x (3), q (4), v (3), w (3), deepest body overlap [m] (1)
+
+
+@wp.kernel
+def pack_body_state(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v: wp.array(dtype=wp.vec3d),
+                    w: wp.array(dtype=wp.vec3d), depth: wp.array(dtype=float), depth_count: int,
+                    bad_count: wp.array(dtype=int), out: wp.array2d(dtype=wp.float64)):
+    """Row i of ``out``: body i's x, q, v, w and (for i < depth_count) its deepest body overlap;
+    the last row starts with the diverged-body count. One host read then brings back everything the
+    window's end needs (float64 holds each value exactly)."""
+    i = wp.tid()
+    n = x.shape[0]
+    if i == n:
+        out[n, 0] = wp.float64(bad_count[0])
+        return
+    for c in range(3):
+        out[i, c] = x[i][c]
+        out[i, 7 + c] = v[i][c]
+        out[i, 10 + c] = w[i][c]
+    for c in range(4):
+        out[i, 3 + c] = q[i][c]
+    if i < depth_count:
+        out[i, 13] = wp.float64(depth[i])
+
+
 @wp.kernel
 def integrate_free_bodies(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v: wp.array(dtype=wp.vec3d),
                           w: wp.array(dtype=wp.vec3d), first: int, inv_mass: wp.array(dtype=wp.float64),

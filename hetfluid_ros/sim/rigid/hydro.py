@@ -95,7 +95,7 @@ class HydroWrench:
         """Add the window's totals to the active bodies' frame totals (on the device)."""
         self._time += window_s
         if len(active) and self._dev_f is not None and len(self._dev_f) and self._frame_f is not None:
-            rows = buffers.put("hydro_rows", np.asarray(active, np.int32), int)
+            rows = buffers.put_changed("hydro_rows", np.asarray(active, np.int32), int)  # same set: no upload
             wp.launch(scatter_add_wrench, len(active), [rows, self._dev_f, self._dev_t, self._frame_f, self._frame_t],
                       device=self.device)
 

@@ -60,8 +60,8 @@ from ..launches import LaunchCache
 from ..occupancy import DeviceOccupancy
 from .hydro import HydroWrench
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
-                     contact_modes, initial_state, integrate_bodies, integrate_free_bodies, quat_to_matrix_np,
-                     reduce_wrench, rotate_np, row_norms, update_points)
+                     contact_modes, initial_state, integrate_bodies, integrate_free_bodies, pack_body_state,
+                     PACKED_STATE_COLUMNS, quat_to_matrix_np, reduce_wrench, rotate_np, row_norms, update_points)
 from .sleep import islands_to_sleep, wake_islands
 from .spawn import StaticClearance, overlapping_bodies
 from .spec import BodySpec
@@ -73,6 +73,7 @@ SUBSTEP_TRAVEL = 0.25  # no sphere of a touching body moves more than this per c
 STIFFNESS_HOLD = 4.0  # a raised contact k lasts at least this many face contact times pi sqrt(M_face / k)
 SPAWN_OVERLAP = 0.05  # static overlap at spawn [radii] beyond which a body is moved out
 SEPARATED_OVERLAP = 0.05  # a "separating" body is apart once its deepest body overlap is below this [radii]
+BODY_STATE = ("bx", "bq", "bv", "bw")  # the device buffers of the resident bodies' pose and velocities
 
 
 class _Buffers:
@@ -80,12 +81,17 @@ class _Buffers:
 
     The view of a length is kept and handed out again while the length stays: slicing a Warp
     array costs tens of microseconds, and replayed launches (:mod:`..launches`) see an unchanged
-    argument only in the same object."""
+    argument only in the same object.
+
+    :meth:`put_changed` also remembers what a view holds, so an upload of the same bytes into the
+    same view is skipped; :meth:`hold` records what a read brought back, :meth:`forget` that a
+    kernel is about to write the view."""
 
     def __init__(self, device):
         self.device = device
         self._arrays: dict = {}
         self._views: dict = {}
+        self._held: dict = {}  # name -> (view, the host bytes the view is known to hold)
 
     def get(self, name: str, n: int, dtype):
         view = self._views.get(name)
@@ -103,6 +109,27 @@ class _Buffers:
         if len(values):
             arr.assign(values)
         return arr
+
+    def put_changed(self, name: str, values: np.ndarray, dtype):
+        """:meth:`put`, without the upload when the view is known to hold these bytes already."""
+        arr = self.get(name, len(values), dtype)
+        values = np.ascontiguousarray(values)
+        held = self._held.get(name)
+        if held is not None and held[0] is arr and held[1].dtype == values.dtype and held[1].shape == values.shape \
+                and np.array_equal(held[1].view(np.uint8), values.view(np.uint8)):  # bitwise: -0.0 is not 0.0
+            return arr
+        if len(values):
+            arr.assign(values)
+        self._held[name] = (arr, values.copy())
+        return arr
+
+    def hold(self, name: str, values: np.ndarray) -> None:
+        """The view of ``name`` holds ``values`` (just read back from it)."""
+        self._held[name] = (self._views[name], np.ascontiguousarray(values).copy())
+
+    def forget(self, name: str) -> None:
+        """A kernel will write the view of ``name``: its contents are no longer known."""
+        self._held.pop(name, None)
 
 
 class RigidSolver:
@@ -150,6 +177,7 @@ class RigidSolver:
         self._free = np.zeros(0, np.int64)
         self._resident = np.zeros(0, np.int64)  # active then free bodies: the device's body arrays
         self._flags = np.zeros(0, np.uint8)
+        self._packed = self._packed_base = None  # pack_body_state's rows (a view of the base, grown on demand)
         self.sphere_total = self.sample_total = 0
         self.info = {"active_bodies": 0, "cpu_bodies": 0, "sleeping_bodies": 0, "flagged_bodies": 0,
                      "broad_phase_ms": 0.0,
@@ -530,13 +558,16 @@ class RigidSolver:
         if last is None or last[0] is not a or not np.array_equal(last[1], resident) or last[2] != k:
             self._upload_layout(active, resident)
             self._uploaded = (a, resident.copy(), k)
-        self.bx = buf.put("bx", a.x[resident], wp.vec3d)
-        self.bq = buf.put("bq", a.q[resident], wp.quatd)
-        self.bv = buf.put("bv", a.v[resident], wp.vec3d)
-        self.bw = buf.put("bw", a.w[resident], wp.vec3d)
-        self.b_stiffness = buf.put("b_stiffness", a.stiffness[active].astype(np.float32), float)
+        # the state the last window's end read back is still on the device: uploaded only where the host changed it
+        self.bx = buf.put_changed("bx", a.x[resident], wp.vec3d)
+        self.bq = buf.put_changed("bq", a.q[resident], wp.quatd)
+        self.bv = buf.put_changed("bv", a.v[resident], wp.vec3d)
+        self.bw = buf.put_changed("bw", a.w[resident], wp.vec3d)
+        for name in BODY_STATE:
+            buf.forget(name)  # the window's kernels move the bodies
+        self.b_stiffness = buf.put_changed("b_stiffness", a.stiffness[active].astype(np.float32), float)
         self.any_separating = bool(a.separating[active].any())
-        self.b_separating = buf.put("b_separating", a.separating[active].astype(np.int32), int)
+        self.b_separating = buf.put_changed("b_separating", a.separating[active].astype(np.int32), int)
         self.hydro.begin_window(buf, k)
         self._f64.clear()
 
@@ -735,24 +766,41 @@ class RigidSolver:
                    wp.float64(self.speed_limit), self.bad_count], device=self.device)
 
     def finish_frame(self, frame_dt: float) -> int:
-        """Copy the active bodies back to the host; returns the count of diverged bodies."""
-        bad = 0
+        """Copy the awake bodies' state back to the host in one read; returns the count of diverged bodies."""
+        bad, depth = 0, None
         if len(self._resident):
-            bad = int(self.bad_count.numpy()[0])
-            a, ids = self.arrays, self._resident
-            a.x[ids] = self.bx.numpy()
-            a.q[ids] = self.bq.numpy()
-            a.v[ids] = self.bv.numpy()
-            a.w[ids] = self.bw.numpy()
+            a, ids, n = self.arrays, self._resident, len(self._resident)
+            depth_count = self.body_count if self.any_separating else 0
+            out = self._packed_rows(n + 1)
+            self.launches.launch("pack_body_state", pack_body_state, n + 1, [self.bx, self.bq, self.bv, self.bw,
+                                 self.b_overlap_depth, depth_count, self.bad_count, out])
+            rows = out.numpy()
+            bad = int(rows[n, 0])
+            for name, column, values in (("bx", 0, a.x), ("bq", 3, a.q), ("bv", 7, a.v), ("bw", 10, a.w)):
+                state = rows[:n, column:column + values.shape[1]]
+                values[ids] = state
+                self.buffers.hold(name, state)  # on the device until the next window moves them
+            depth = rows[:depth_count, 13].copy()
         self.hydro.end_window(self.buffers, self._active, frame_dt)
         if bad == 0:
-            self._update_separating()
+            self._update_separating(depth)
             self._update_sleep(frame_dt)
         return bad
 
-    def _update_separating(self) -> None:
-        """Clear the "separating" flag of bodies whose deepest body overlap fell below
-        ``SEPARATED_OVERLAP`` radii (from the window's last substep); free bodies touch nothing."""
+    def _packed_rows(self, rows: int):
+        """(rows, PACKED_STATE_COLUMNS) float64 device view for :func:`pack_body_state` (grown on demand, reused)."""
+        view = self._packed
+        if view is None or view.shape[0] != rows:
+            base = self._packed_base
+            if base is None or base.shape[0] < rows:
+                self._packed_base = wp.zeros((max(rows, 16, 0 if base is None else 2 * base.shape[0]),
+                                              PACKED_STATE_COLUMNS), dtype=wp.float64, device=self.device)
+            view = self._packed = self._packed_base[:rows]
+        return view
+
+    def _update_separating(self, depth: np.ndarray | None) -> None:
+        """Clear the "separating" flag of bodies whose deepest body overlap (``depth`` [m] per active
+        body, from the window's last substep) fell below ``SEPARATED_OVERLAP`` radii; free bodies touch nothing."""
         a = self.arrays
         if not a.separating.any():
             return
@@ -760,7 +808,7 @@ class RigidSolver:
         apart[a.asleep] = False
         if self.any_separating and self.body_count:
             ids = self._active
-            apart[ids] = self.b_overlap_depth.numpy() < SEPARATED_OVERLAP * a.radius[ids]
+            apart[ids] = depth < SEPARATED_OVERLAP * a.radius[ids]
         a.separating &= ~apart
 
     def _update_sleep(self, frame_dt: float) -> None:
@@ -773,6 +821,8 @@ class RigidSolver:
         resting = ~a.asleep & touching & (speed < cfg.sleep_speed) & (spin < cfg.sleep_speed) \
             & ((self._flags & 1) == 0)  # never in the fluid
         a.rest_time[:] = np.where(resting, a.rest_time + frame_dt, 0.0)
+        if not (a.rest_time >= cfg.sleep_time).any():  # no island can have rested long enough: skip the labelling
+            return
         fall, labels = islands_to_sleep(a.rest_time, ~a.asleep, self._pairs, cfg.sleep_time)
         if fall.any():
             roots, unique_label = np.unique(labels[fall], return_inverse=True)
