@@ -42,7 +42,7 @@ def test_a_fluid_block_thinner_than_a_spacing_is_a_named_error():
         parse_scene(data)
 
 
-def test_dam_break_side_walls_are_free_slip():
+def test_dam_break_side_and_end_walls_are_free_slip_the_floor_is_not():
     model = load_scene("dam_break", {"spacing": 0.146 / 12}).finalize("cpu")
     xb, friction = model.boundary_positions_host, model.boundary_friction.numpy()
     side = (xb[:, 1] < 0.0) | (xb[:, 1] > 0.0487)
@@ -50,7 +50,8 @@ def test_dam_break_side_walls_are_free_slip():
     floor = (xb[:, 2] < 0.0) & (xb[:, 1] > 0.0) & (xb[:, 1] < 0.0487)
     ends = (xb[:, 0] < 0.0) & (xb[:, 2] > 0.0) & (xb[:, 1] > 0.0) & (xb[:, 1] < 0.0487)
     assert side.any() and np.all(friction[side] == 0.0)
-    assert np.all(friction[floor] == 1.0) and np.all(friction[ends] == 1.0)
+    assert ends.any() and np.all(friction[ends] == 0.0)  # docs/dam_break.md: no resolved wall layer
+    assert np.all(friction[floor] == 1.0)
 
 
 def test_tank_friction_faces_are_checked():

@@ -1,6 +1,8 @@
 """Fluid physics at --quick resolution: hydrostatics (Tait and Mueller), the Koshizuka & Oka dam
 break and the Martin & Moyce residual column; each figure with a negative control that must fail."""
 
+from importlib import resources
+
 import numpy as np
 import pytest
 
@@ -16,7 +18,7 @@ TAIT_PRESSURE_MAX_BOUND = 0.25
 FLOOR_FORCE_BOUND = 0.03
 DAM_FRONT_RMS_BOUND = 0.06
 DAM_FRONT_MAX_BOUND = 0.12
-DAM_HEIGHT_RMS_BOUND = 0.15
+DAM_HEIGHT_RMS_BOUND = 0.09  # quick (a/12): 0.068 with free-slip end walls, 0.093 no-slip (CPU)
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +99,25 @@ def test_dam_break_column_height_matches_martin_moyce(dam_break_quick):
     assert r["column_height_points_scored"] == 9  # tau = 0.56 .. 2.00 (T <= 3.1 is tau <= 2.19)
     assert r["column_height_rms_error_mm52"] < DAM_HEIGHT_RMS_BOUND
     h = np.array(r["column_height"])
-    assert h[0, 1] == pytest.approx(1.0, abs=1e-6)  # the initial column reads its full height
+    assert h[0, 1] == pytest.approx(1.0, abs=2e-3)  # the initial column reads its full height
+
+
+def test_no_slip_end_walls_hold_the_column_up(dam_break_quick, tmp_path):
+    """Negative control for the scene's free-slip end walls: the old no-slip back wall, whose
+    SPH-viscous layer is a spacing thick (water's is ~0.5 mm), drains the column measurably slower."""
+    text = (resources.files("hetfluid_ros.sim.scenes") / "dam_break.yaml").read_text()
+    assert "walls_x: 0.0" in text
+    variant = tmp_path / "dam_break_no_slip_ends.yaml"
+    variant.write_text(text.replace("walls_x: 0.0", "walls_x: 1.0"))
+    old = case_dam_break("cpu", quick=True, progress=False, scene=str(variant))
+    new = dam_break_quick
+    assert old["column_height_rms_error_mm52"] > new["column_height_rms_error_mm52"] + 0.015
+    assert _height_at(old, 2.0) > _height_at(new, 2.0) + 0.008  # higher at tau = 2: held up
+
+
+def _height_at(result: dict, tau: float) -> float:
+    h = np.array(result["column_height"])
+    return float(np.interp(tau, h[:, 0], h[:, 1]))
 
 
 def test_a_column_that_does_not_fall_fails_the_height_check(dam_break_quick):

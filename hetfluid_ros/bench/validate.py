@@ -16,7 +16,7 @@ from ..sim.scenes import load_scene
 from ..sim.world import World
 from .progress import Progress
 from .validate_impact import case_impact_pressure
-from .surface import half_density_level
+from .surface import half_density_height_at_wall, half_density_level
 
 G = 9.81
 DAM_A = 0.146  # Koshizuka & Oka column width [m]
@@ -212,10 +212,20 @@ def surge_front(x: np.ndarray, floor_band: float = 0.02) -> float:
     return float(np.percentile(low[:, 0], 99.5)) if len(low) else 0.0
 
 
-def column_height(x: np.ndarray, spacing: float, wall_band: float = 0.02) -> float:
-    """Residual column height [m] at the back wall (x = 0): the 99.5th percentile of z among
-    particles within ``wall_band`` of it, plus half a spacing (the top of that particle's cell,
-    so the initial column reads its full height)."""
+def column_height(world: World, side_walls: tuple[float, float]) -> float:
+    """Residual column height [m] at the back wall (x = 0), the height Martin & Moyce read off the
+    wall: the SPH half-density surface on the wall plane (see ``half_density_height_at_wall``).
+    (The older figure, :func:`column_top_particle`, stays in the JSON beside it.)"""
+    m = world.model
+    return half_density_height_at_wall(world.positions().astype(np.float64), m.config.spacing, m.h,
+                                       m.particle_mass, side_walls, m.rest_density)
+
+
+def column_top_particle(x: np.ndarray, spacing: float, wall_band: float = 0.02) -> float:
+    """The top-particle column height [m]: the 99.5th percentile of z among particles within
+    ``wall_band`` of the back wall plus half a spacing. The band is fixed in metres (1.6 spacings
+    at a/12, 2.5 at a/18), so it reads the highest particle of the first columns, which ride
+    up to a spacing above the wall's SPH surface (docs/dam_break.md)."""
     near = x[x[:, 0] < wall_band]
     return float(np.percentile(near[:, 2], 99.5)) + 0.5 * spacing if len(near) else 0.0
 
@@ -233,21 +243,26 @@ def relative_errors(t_sim, y_sim, data: np.ndarray) -> np.ndarray:
 
 
 def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = True,
-                   overrides: dict | None = None, t_max: float = 3.1, on_frame=None) -> dict:
+                   overrides: dict | None = None, t_max: float = 3.1, on_frame=None,
+                   scene: str = "dam_break") -> dict:
     """Koshizuka & Oka surge front Z(T) for 0 < T <= t_max, and the residual column height H(tau)
     at the back wall against Martin & Moyce 1952 over the same time (tau = T / sqrt 2);
-    ``on_frame(world, stats)`` (optional) sees every frame."""
+    ``on_frame(world, stats)`` (optional) sees every frame; ``scene`` (a name or a YAML path) must
+    keep the built-in's geometry (a variant's walls, say)."""
     a = DAM_A
     params = {"spacing": a / 12 if quick else a / 18, **(overrides or {})}
-    scene = load_scene("dam_break", params)
+    scene = load_scene(scene, params)
     world = World(scene.finalize(device))
     spacing = world.model.config.spacing
     time_scale = math.sqrt(2 * G / a)  # T = t * sqrt(2g/a)
     sample_dt = 0.05 / time_scale
     frames = math.ceil(t_max / time_scale / sample_dt - 1e-9)
+    tank = scene.static[0]
+    side_walls = (tank["lo"][1], tank["hi"][1])
     x = world.positions()
     front = [(0.0, surge_front(x) / a)]
-    height = [(0.0, column_height(x, spacing) / (2 * a))]
+    height = [(0.0, column_height(world, side_walls) / (2 * a))]
+    top = [column_top_particle(x, spacing) / (2 * a)]
     bar = Progress("dam_break", frames, enabled=progress)
     for _ in range(frames):
         stats = world.step_frame(sample_dt)
@@ -255,7 +270,8 @@ def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = Tr
             on_frame(world, stats)
         x = world.positions()
         front.append((stats.time * time_scale, surge_front(x) / a))
-        height.append((stats.time / math.sqrt(a / G), column_height(x, spacing) / (2 * a)))
+        height.append((stats.time / math.sqrt(a / G), column_height(world, side_walls) / (2 * a)))
+        top.append(column_top_particle(x, spacing) / (2 * a))
         bar.update(f"T={front[-1][0]:.2f} Z={front[-1][1]:.2f}")
     bar.close()
     front, height = np.array(front), np.array(height)
@@ -265,10 +281,10 @@ def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = Tr
     mm = load_column_height_data()
     mm = mm[mm[:, 0] <= height[-1, 0]]
     height_err = relative_errors(height[:, 0], height[:, 1], mm)
+    top_err = relative_errors(height[:, 0], np.array(top), mm)
     # front speed over Delta T = 0.2 (4 samples) so percentile jitter does not count as speed
     lag = 4
     speed = (front[lag:, 1] - front[:-lag, 1]) / (front[lag:, 0] - front[:-lag, 0])
-    tank = scene.static[0]
     return {
         "particles": world.model.fluid_count,
         "spacing": spacing,
@@ -280,6 +296,7 @@ def case_dam_break(device: str = "cpu", quick: bool = False, progress: bool = Tr
         "column_height_rms_error_mm52": float(np.sqrt(np.mean(height_err ** 2))),
         "column_height_max_error_mm52": float(np.max(np.abs(height_err))),
         "column_height_points_scored": len(mm),
+        "column_top_particle_rms_error_mm52": float(np.sqrt(np.mean(top_err ** 2))),
         "max_front_speed": float(speed.max()),
         "fluid_escaped": count_escaped(world, tank),
     }
