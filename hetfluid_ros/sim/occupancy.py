@@ -61,14 +61,23 @@ class DeviceOccupancy:
         self._init = wp.array(np.array([_BIG] * 3 + [-_BIG] * 3 + [0], np.int32), dtype=int, device=self.device)
         self._occupied = wp.zeros(1, dtype=wp.uint8, device=self.device)
 
-    def build(self, positions: wp.array, cell_size: float, padding: float = 0.0) -> FluidOccupancy:
-        """The occupancy of ``positions`` (wp.array of vec3 [m]); ValueError as ``from_positions``."""
+    def find_bounds(self, positions: wp.array, cell_size: float) -> wp.array:
+        """Launch the cell-bounds pass of ``positions`` (n > 0); returns the device array of the 7
+        ints that :meth:`build` reads (or that a caller reads with other data and hands to it)."""
+        wp.copy(self._bounds, self._init)
+        wp.launch(cell_bounds, positions.shape[0], [positions, wp.float64(cell_size), wp.float64(2.0**30),
+                                                    self._bounds], device=self.device)
+        return self._bounds
+
+    def build(self, positions: wp.array, cell_size: float, padding: float = 0.0, bounds=None) -> FluidOccupancy:
+        """The occupancy of ``positions`` (wp.array of vec3 [m]); ValueError as ``from_positions``.
+        ``bounds``: the 7 ints of :meth:`find_bounds` for these positions, already read back."""
         n, d = positions.shape[0], self.device
         if n == 0:
             return FluidOccupancy(np.zeros((0, 3), np.int64), cell_size, padding=padding, max_cells=self.max_cells)
-        wp.copy(self._bounds, self._init)
-        wp.launch(cell_bounds, n, [positions, wp.float64(cell_size), wp.float64(2.0**30), self._bounds], device=d)
-        bounds = self._bounds.numpy().astype(np.int64)
+        if bounds is None:
+            bounds = self.find_bounds(positions, cell_size).numpy()
+        bounds = np.asarray(bounds).astype(np.int64)
         if bounds[6]:
             raise ValueError("positions contain NaN/inf or lie too far from the origin for this cell_size")
         lowest, highest, shift = bounds[:3], bounds[3:6], 0

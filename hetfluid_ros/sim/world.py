@@ -297,9 +297,10 @@ class World:
         # sides: they must run at one rate, or their impulses stop being equal and opposite
         multi_rate = cfg.coupling != "dem" or not self.state.count
         total, fluid_total, dt_min, active_sum, bp_ms = 0, 0, math.inf, 0, 0.0
-        for _ in range(windows):
-            fluid_x = self.state.x if self.state.count else None  # occupancy marked on the device
-            contact_dt = rigid.begin_frame(window, fluid_x, self._last_speed)
+        fluid_x = self.state.x if self.state.count else None  # occupancy marked on the device
+        for k in range(windows):
+            # after the first window, the last window's end read the fluid's cell bounds with the bodies
+            contact_dt = rigid.begin_frame(window, fluid_x, self._last_speed, bounds_read=k > 0)
             if multi_rate:
                 fluid_steps = max(1, math.ceil(window / dt_fluid - 1e-9))
                 rigid_steps = max(1, math.ceil(window / fluid_steps / (contact_dt * self.dt_scale) - 1e-9))
@@ -312,7 +313,7 @@ class World:
             if done < substeps:
                 return total + done, min(dt_min, dt), 0, dict(rigid.info)
             rigid.integrate_free(substeps, dt)  # one launch, queued behind the substeps
-            bad_bodies = rigid.finish_frame(window)
+            bad_bodies = rigid.finish_frame(window, fluid_x if k + 1 < windows else None)
             total += substeps
             fluid_total += fluid_steps
             dt_min = min(dt_min, dt)

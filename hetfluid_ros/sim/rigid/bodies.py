@@ -497,14 +497,18 @@ PACKED_STATE_COLUMNS = 14  # x (3), q (4), v (3), w (3), deepest body overlap [m
 @wp.kernel
 def pack_body_state(x: wp.array(dtype=wp.vec3d), q: wp.array(dtype=wp.quatd), v: wp.array(dtype=wp.vec3d),
                     w: wp.array(dtype=wp.vec3d), depth: wp.array(dtype=float), depth_count: int,
-                    bad_count: wp.array(dtype=int), out: wp.array2d(dtype=wp.float64)):
+                    bad_count: wp.array(dtype=int), extra: wp.array(dtype=int), extra_count: int,
+                    out: wp.array2d(dtype=wp.float64)):
     """Row i of ``out``: body i's x, q, v, w and (for i < depth_count) its deepest body overlap;
-    the last row starts with the diverged-body count. One host read then brings back everything the
-    window's end needs (float64 holds each value exactly)."""
+    the last row holds the diverged-body count, then ``extra_count`` ints of ``extra`` (the next
+    window's fluid cell bounds). One host read then brings back everything the window's end needs
+    (float64 holds each value exactly)."""
     i = wp.tid()
     n = x.shape[0]
     if i == n:
         out[n, 0] = wp.float64(bad_count[0])
+        for j in range(extra_count):
+            out[n, 1 + j] = wp.float64(extra[j])
         return
     for c in range(3):
         out[i, c] = x[i][c]

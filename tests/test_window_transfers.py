@@ -1,0 +1,61 @@
+"""A broad-phase window's host<->device traffic: the device waits on the host between windows, so
+a window reads back twice (the occupancy block; the bodies' state packed with the next window's
+fluid cell bounds) and uploads nothing while the active set stays (bench/window_profile measures it)."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from hetfluid_ros.sim.rigid.solver import _Buffers
+from hetfluid_ros.sim.scenes import load_scene
+from hetfluid_ros.sim.world import World
+
+FRAME_READS = 6  # per frame, not per window: divergence and overflow counters, max speed and accel, wrench mean
+
+
+@pytest.fixture
+def transfers(monkeypatch):
+    counts = {"read": 0, "upload": 0}
+    numpy, assign = wp.array.numpy, wp.array.assign
+
+    def counted_numpy(self):
+        counts["read"] += 1
+        return numpy(self)
+
+    def counted_assign(self, src):
+        counts["upload"] += 1
+        return assign(self, src)
+
+    monkeypatch.setattr(wp.array, "numpy", counted_numpy)
+    monkeypatch.setattr(wp.array, "assign", counted_assign)
+    return counts
+
+
+def test_put_changed_skips_only_the_same_bytes(transfers):
+    buf = _Buffers("cpu")
+    zero = np.zeros(3)
+    buf.put_changed("v", zero, wp.float64)
+    buf.put_changed("v", zero.copy(), wp.float64)
+    assert transfers["upload"] == 1  # same bytes, same view: nothing sent
+    buf.put_changed("v", -zero, wp.float64)  # -0.0 == 0.0, but not the same bits
+    assert transfers["upload"] == 2
+    buf.forget("v")  # a kernel writes the view
+    buf.put_changed("v", -zero, wp.float64)
+    assert transfers["upload"] == 3
+    view = buf.get("v", 3, wp.float64)
+    view.assign(np.ones(3))  # what the kernel wrote, read back
+    buf.hold("v", np.ones(3))
+    assert buf.put_changed("v", np.ones(3), wp.float64) is view and transfers["upload"] == 4
+    assert buf.put_changed("v", np.ones(4), wp.float64).shape == (4,) and transfers["upload"] == 5  # new length
+
+
+def test_a_window_reads_twice_and_uploads_nothing_while_the_active_set_stays(transfers):
+    world = World(load_scene("floating_box", {"spacing": 0.04}).finalize("cpu"))
+    world.step_frame()  # sizes the buffers, uploads the layout
+    transfers.update(read=0, upload=0)
+    world.step_frame()
+    windows = world.last_frame_info()["broad_phases"]
+    assert windows >= 4 and world.last_frame_info()["active_bodies"] == 1
+    # before the packed read: 7 reads a window (4 state arrays, the bad count, bounds, block) and 6 uploads
+    assert transfers["read"] == 2 * windows + 1 + FRAME_READS
+    assert transfers["upload"] == 0
