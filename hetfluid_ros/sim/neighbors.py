@@ -132,6 +132,22 @@ def neighbor(rows: NeighborRows, tid: int, k: int):
     return rows.index[tid * rows.row_stride + k * rows.slot_stride]
 
 
+@wp.func
+def append_within(grid: wp.uint64, points: wp.array(dtype=wp.vec3), xi: wp.vec3, h: float, rows: NeighborRows,
+                  base: int, count: int, capacity: int):
+    """Append the points of ``grid`` within h of xi to the row at ``base`` (in the query's order),
+    from entry ``count`` on; returns the new count, which goes on past ``capacity`` (nothing stored)."""
+    c = count
+    q = wp.hash_grid_query(grid, xi, h)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        if wp.length_sq(xi - points[j]) < h * h:
+            if c < capacity:
+                rows.index[base + c * rows.slot_stride] = j
+            c += 1
+    return c
+
+
 @wp.kernel
 def fill_fixed_neighbors(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), static_grid: wp.uint64,
                          cells: WallCells, xb: wp.array(dtype=wp.vec3), has_static: int, h: float, capacity: int,
@@ -142,23 +158,10 @@ def fill_fixed_neighbors(fluid_grid: wp.uint64, x: wp.array(dtype=wp.vec3), stat
     i = wp.hash_grid_point_id(fluid_grid, tid)
     xi = x[i]
     base = tid * rows.row_stride
-    c = int(0)
-    q = wp.hash_grid_query(fluid_grid, xi, h)
-    j = int(0)
-    while wp.hash_grid_query_next(q, j):
-        if wp.length_sq(xi - x[j]) < h * h:
-            if c < capacity:
-                rows.index[base + c * rows.slot_stride] = j
-            c += 1
+    c = append_within(fluid_grid, x, xi, h, rows, base, 0, capacity)
     rows.fluid_count[tid] = wp.min(c, capacity)
     if has_static and near_wall(cells, xi):
-        qb = wp.hash_grid_query(static_grid, xi, h)
-        b = int(0)
-        while wp.hash_grid_query_next(qb, b):
-            if wp.length_sq(xi - xb[b]) < h * h:
-                if c < capacity:
-                    rows.index[base + c * rows.slot_stride] = b
-                c += 1
+        c = append_within(static_grid, xb, xi, h, rows, base, c, capacity)
     rows.total_count[tid] = wp.min(c, capacity)
     if c > capacity:  # only then: a million same-address atomics per step would serialise on a GPU
         wp.atomic_max(max_count, 0, c)  # max is order-independent: runs stay reproducible
