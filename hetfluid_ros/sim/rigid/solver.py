@@ -116,7 +116,7 @@ class _Buffers:
         values = np.ascontiguousarray(values)
         held = self._held.get(name)
         if held is not None and held[0] is arr and held[1].dtype == values.dtype and held[1].shape == values.shape \
-                and np.array_equal(held[1].view(np.uint8), values.view(np.uint8)):  # bitwise: -0.0 is not 0.0
+                and _same_bits(held[1], values):
             return arr
         if len(values):
             arr.assign(values)
@@ -125,7 +125,7 @@ class _Buffers:
 
     def hold(self, name: str, values: np.ndarray) -> None:
         """The view of ``name`` holds ``values`` (just read back from it)."""
-        self._held[name] = (self._views[name], np.ascontiguousarray(values).copy())
+        self._held[name] = (self._views[name], np.array(values, order="C"))  # one copy, also of a strided view
 
     def forget(self, name: str) -> None:
         """A kernel will write the view of ``name``: its contents are no longer known."""
@@ -889,6 +889,12 @@ class RigidSolver:
                 s0 = a.sphere_start[k]
                 out.append(dyn[s0:s0 + a.sphere_count[k]])
         return (np.concatenate(out) if out else np.zeros((0, 3))).astype(np.float32)
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bitwise equality of two C-contiguous arrays of one dtype (-0.0 is not 0.0; a NaN equals its own bits)."""
+    unsigned = np.dtype(f"u{a.itemsize}") if a.itemsize in (1, 2, 4, 8) else np.dtype(np.uint8)
+    return bool((a.view(unsigned) == b.view(unsigned)).all())
 
 
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
