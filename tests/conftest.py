@@ -16,4 +16,6 @@ def pytest_configure(config):
     compiling the same kernels at once (~16 s of CPU each on a fresh clone)."""
     if not hasattr(config, "workerinput"):
         from hetfluid_ros.sim.broadphase import warm_up
+        from hetfluid_ros.sim.rigid import boxes
         warm_up()
+        boxes.warm_up()

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .boxes import oriented_boxes
 from .discretize import SphereSet, spheres_from_shape
 from .spec import BodySpec
 
@@ -214,11 +215,8 @@ class BodyArrays:
         self.stiffness_hold = np.zeros(n)  # [s] k may not drop before this runs out (an impact lasts)
 
     def world_boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """World AABBs (lo, hi), (n, 3) [m], of each body's oriented body-frame box."""
-        r = quat_to_matrix_np(self.q)
-        center = self.x + _matvec(r, self.box_center)
-        half = np.einsum("nij,nj->ni", np.abs(r), self.box_half)
-        return center - half, center + half
+        """World AABBs (lo, hi), (n, 3) [m], of each body's oriented body-frame box (:mod:`.boxes`)."""
+        return oriented_boxes(self.x, self.q, self.box_center, self.box_half)
 
     def state_of(self, name: str) -> tuple:
         k = self.index[name]

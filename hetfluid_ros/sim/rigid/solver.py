@@ -58,6 +58,7 @@ from ..coupling import add_dem_fluid_accel, add_sample_accel, add_sample_density
 from ..hashing import SpatialHash
 from ..launches import LaunchCache
 from ..occupancy import DeviceOccupancy
+from . import boxes
 from .hydro import HydroWrench
 from .bodies import (INTEGRATOR_EXPLICIT, INTEGRATOR_SYMPLECTIC, BodyArrays, body_shape, cap_separating_bodies,
                      contact_modes, initial_state, integrate_bodies, integrate_free_bodies, pack_body_state,
@@ -156,6 +157,7 @@ class RigidSolver:
         self._dirty = False
         self._static_dirty = True
         self.broad = BroadPhase(threads=self._broad_phase_threads())
+        boxes.warm_up()  # compiled or loaded before any timed window, as the broad phase's kernels
         self.occupancy = DeviceOccupancy(self.device)
         self.launches = LaunchCache(self.device)  # the window's substep launches, replayed
         self._gravity_d = wp.vec3d(*self.gravity)
