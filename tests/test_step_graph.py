@@ -7,6 +7,7 @@ import pytest
 import warp as wp
 
 from hetfluid_ros.sim import step_graph
+from hetfluid_ros.sim.launches import LaunchCache
 from hetfluid_ros.sim.scenes import load_scene
 from hetfluid_ros.sim.world import World
 
@@ -48,15 +49,17 @@ def _bounce(monkeypatch, mode: str):
     for _ in range(30):  # 0.5 s: falls 0.3 m, hits the floor at ~0.24 s and rebounds
         world.step_frame()
         heights.append(world.body_poses()[1][-1, 2])
-    return np.array(heights), world.body_velocities()[0], len(replays)
+    reused = world._contact_graph.reused if world._contact_graph is not None else 0
+    return np.array(heights), world.body_velocities()[0], len(replays), reused
 
 
 def test_replayed_contact_substeps_equal_direct_launches(monkeypatch):
     """With bodies, a fluid step's contact substeps after the first replay one captured substep;
-    the friction slots' clock is a device counter, so the replays advance it too."""
-    direct_z, direct_v, direct_replays = _bounce(monkeypatch, "off")
-    graphed_z, graphed_v, replays = _bounce(monkeypatch, "on")
-    assert direct_replays == 0 and replays > 0
+    the friction slots' clock is a device counter, so the replays advance it too. A later fluid
+    step whose substep launches the same launches replays the graph captured before (reused)."""
+    direct_z, direct_v, direct_replays, _ = _bounce(monkeypatch, "off")
+    graphed_z, graphed_v, replays, reused = _bounce(monkeypatch, "on")
+    assert direct_replays == 0 and replays > 0 and reused > 0
     landed = int(np.argmax(direct_z < 0.035))  # first frame at the floor (rest: 0.025 above its top)
     assert landed > 0 and direct_z[landed:].max() > direct_z[landed] + 0.03  # and it rebounded
     assert np.array_equal(direct_z, graphed_z) and np.array_equal(direct_v, graphed_v)
@@ -90,3 +93,29 @@ def test_windows_of_several_fluid_steps_replay_whole_steps_with_bodies(monkeypat
     assert direct_replays == 0 and replays > 0
     for a, b in zip(direct, graphed):
         assert np.array_equal(a, b)
+
+
+@wp.kernel
+def _add(a: float, y: wp.array(dtype=float)):
+    y[wp.tid()] = y[wp.tid()] + a
+
+
+def test_a_kept_graph_is_replayed_only_while_its_launches_stay_the_same():
+    launches = LaunchCache("cpu")
+    reuse = step_graph.ReusableGraph(launches)
+    y = wp.zeros(2, dtype=float, device="cpu")
+    a = [1.0]
+
+    def step():
+        launches.launch("add", _add, 2, [a[0], y])
+
+    for _ in range(2):  # the second run replays the first run's graph
+        step_graph.run_steps(step, 4, "cpu", reuse=reuse, key="k")
+    assert reuse.reused == 1 and y.numpy().tolist() == [8.0, 8.0]
+    a[0] = 0.5  # a changed argument: captured afresh, and the replays add the new value
+    step_graph.run_steps(step, 4, "cpu", reuse=reuse, key="k")
+    assert reuse.reused == 1 and y.numpy().tolist() == [10.0, 10.0]
+    step_graph.run_steps(step, 4, "cpu", reuse=reuse, key="other")  # the caller's key changed: captured afresh
+    assert reuse.reused == 1 and y.numpy().tolist() == [12.0, 12.0]
+    step_graph.run_steps(step, 4, "cpu", reuse=reuse, key="other")
+    assert reuse.reused == 2 and y.numpy().tolist() == [14.0, 14.0]

@@ -11,7 +11,11 @@ plain launch with the same arguments would.
 
 from __future__ import annotations
 
+import itertools
+
 import warp as wp
+
+_versions = itertools.count(1)  # one counter for every cache: a version number is never handed out twice
 
 
 def _same(new, old) -> bool:
@@ -22,6 +26,8 @@ class LaunchCache:
     def __init__(self, device):
         self.device = device
         self._recorded: dict = {}  # name -> (wp Launch, its arguments, dim)
+        self._version: dict = {}  # name -> number, new whenever the launch's kernel, dim or an argument changes
+        self._log: list | None = None  # (name, version) of each launch while logging (start_log)
 
     def clear(self) -> None:
         self._recorded.clear()
@@ -31,10 +37,27 @@ class LaunchCache:
         if entry is None or entry[0].kernel is not kernel or entry[2] != dim:
             cmd = wp.launch(kernel, dim, args, device=self.device, record_cmd=True)
             self._recorded[name] = (cmd, list(args), dim)
+            self._version[name] = next(_versions)
         else:
             cmd, last, _ = entry
+            changed = False
             for i, value in enumerate(args):
                 if not _same(value, last[i]):
                     cmd.set_param_at_index(i, value)
                     last[i] = value
+                    changed = True
+            if changed:
+                self._version[name] = next(_versions)
+        if self._log is not None:
+            self._log.append((name, self._version[name]))
         cmd.launch()
+
+    def start_log(self) -> None:
+        """Log the launches from now on (:meth:`stop_log`)."""
+        self._log = []
+
+    def stop_log(self) -> tuple:
+        """((name, version), ...) of the launches since :meth:`start_log`: two equal logs launched the
+        same kernels with the same dims and arguments, in the same order."""
+        log, self._log = self._log, None
+        return tuple(log or ())

@@ -19,8 +19,30 @@ import warp as wp
 MIN_STEPS = 3  # one direct step + one captured + at least one replay, or capturing costs more than it saves
 
 
-def run_steps(step: Callable[[], None], count: int, device, enabled: bool = True) -> bool:
-    """Run ``step()`` ``count`` times; from the second on as replays of one captured graph.
+class ReusableGraph:
+    """The last graph captured of one step function, kept for a later run (a later window).
+
+    A run launches its first step directly anyway; if that step's launches, logged by the
+    LaunchCache through which every launch of the step goes, equal those of the step captured
+    last (same kernels, dims and argument objects or values, same order; :meth:`..launches.LaunchCache.stop_log`)
+    and the caller's ``key`` (what the step does outside those launches) is the same, the old
+    graph is replayed instead of capturing a new one: capturing costs host time every window
+    (the CPU device's recording ~1.9 ms a window at teapot_rain; a CUDA graph's instantiation)."""
+
+    def __init__(self, launches):
+        self.launches = launches
+        self.graph = None
+        self.signature = None
+        self.reused = 0  # runs that replayed a graph captured by an earlier run
+
+    def forget(self) -> None:
+        self.graph = self.signature = None
+
+
+def run_steps(step: Callable[[], None], count: int, device, enabled: bool = True,
+              reuse: ReusableGraph | None = None, key=None) -> bool:
+    """Run ``step()`` ``count`` times; from the second on as replays of one captured graph
+    (``reuse``: that of an earlier run, while its launches and ``key`` are unchanged).
 
     Returns False when the step could not be captured on this device (it then ran directly,
     with a warning naming the cause): the caller should stop asking for graphs."""
@@ -28,7 +50,19 @@ def run_steps(step: Callable[[], None], count: int, device, enabled: bool = True
         for _ in range(count):
             step()
         return True
-    step()
+    if reuse is not None:
+        reuse.launches.start_log()
+    try:
+        step()
+    finally:
+        signature = (key, reuse.launches.stop_log()) if reuse is not None else None
+    if reuse is not None and reuse.graph is not None and signature == reuse.signature:
+        reuse.reused += 1
+        for _ in range(count - 1):
+            wp.capture_launch(reuse.graph)
+        return True
+    if reuse is not None:
+        reuse.forget()
     try:
         with wp.ScopedCapture(device=device, force_module_load=False) as capture:
             step()  # recorded, not run: the replays below run it
@@ -38,6 +72,8 @@ def run_steps(step: Callable[[], None], count: int, device, enabled: bool = True
         for _ in range(count - 1):
             step()
         return False
+    if reuse is not None:
+        reuse.graph, reuse.signature = capture.graph, signature
     for _ in range(count - 1):
         wp.capture_launch(capture.graph)
     return True

@@ -22,7 +22,7 @@ from .rigid.bodies import quat_to_matrix_np, rotate_np
 from .rigid.solver import RigidSolver
 from .rigid.spec import BodySpec
 from .state import State
-from .step_graph import run_steps
+from .step_graph import ReusableGraph, run_steps
 
 
 class SimulationDiverged(RuntimeError):
@@ -91,6 +91,7 @@ class World:
         self.fluid_removed = 0  # fluid particles removed for leaving the model's domain, since the start
         self.dt_scale = 1.0
         self._graphs_work = True  # False once a capture failed on this device (see step_graph.run_steps)
+        self._contact_graph = None  # the contact substeps' last graph, replayed while its launches stay (ReusableGraph)
         self.sound_speed = model.sound_speed  # [m/s] current; a fast Tait flow raises it
         self.expected_speed = model.expected_speed  # [m/s] undriven speed scale; edits raise it
         self._last_speed = float(np.linalg.norm(model.initial_fluid_velocities, axis=1).max(initial=0.0))
@@ -364,8 +365,14 @@ class World:
             rigid.post_fluid(self.solver, self.state, dt_contact)
 
         if rigid.body_count:
+            if self._contact_graph is None or self._contact_graph.launches is not rigid.launches:
+                self._contact_graph = ReusableGraph(rigid.launches)
+            # outside its logged launches the substep hashes the active spheres (their count in the key)
+            # and copies the active bodies' velocities while any separates
+            key = (rigid.body_count, rigid.sphere_total, rigid.any_separating)
             self._graphs_work &= run_steps(contact_substep, rigid_steps - 1, self.model.device,
-                                           self.model.config.graph_capture == "on" and self._graphs_work)
+                                           self.model.config.graph_capture == "on" and self._graphs_work,
+                                           reuse=self._contact_graph, key=key)
         self.solver.integrate(self.state, dt)
 
     def _sync_boundary(self) -> None:

@@ -74,7 +74,8 @@ SUBSTEP_TRAVEL = 0.25  # no sphere of a touching body moves more than this per c
 STIFFNESS_HOLD = 4.0  # a raised contact k lasts at least this many face contact times pi sqrt(M_face / k)
 SPAWN_OVERLAP = 0.05  # static overlap at spawn [radii] beyond which a body is moved out
 SEPARATED_OVERLAP = 0.05  # a "separating" body is apart once its deepest body overlap is below this [radii]
-BODY_STATE = ("bx", "bq", "bv", "bw")  # the device buffers of the resident bodies' pose and velocities
+BODY_STATE = ("bx", "bq", "bv", "bw")
+F64_KEPT = 64  # float64 argument objects kept over windows (a window's dt takes few distinct values)  # the device buffers of the resident bodies' pose and velocities
 
 
 class _Buffers:
@@ -576,7 +577,8 @@ class RigidSolver:
         self.any_separating = bool(a.separating[active].any())
         self.b_separating = buf.put_changed("b_separating", a.separating[active].astype(np.int32), int)
         self.hydro.begin_window(buf, k)
-        self._f64.clear()
+        if len(self._f64) > F64_KEPT:  # kept over windows, so a graph of the same launches can be replayed
+            self._f64.clear()
 
     def _upload_layout(self, active: np.ndarray, resident: np.ndarray) -> None:
         """Per-body properties, sphere and sample layout of the active bodies, and work buffers
@@ -632,7 +634,7 @@ class RigidSolver:
 
     # -- per substep (GPU) ----------------------------------------------------------------------
     def _d(self, value: float):
-        """wp.float64(value), one object per value and window (replayed launches compare by identity)."""
+        """wp.float64(value), one object per value (kept over windows, up to F64_KEPT) (replayed launches compare by identity)."""
         out = self._f64.get(value)
         if out is None:
             out = self._f64[value] = wp.float64(value)
