@@ -3,7 +3,7 @@
 In ``heterogeneous`` mode the device waits on the host between windows (the broad phase and its
 bookkeeping run there), so the host work of a window bounds the step rate of a fast card. On the
 CPU device kernels run on the launch thread; this profiler separates them: every kernel launch
-(``wp.launch``, a recorded launch's replay, a graph replay, a hash-grid build) and every transfer
+(``wp.launch``, a recorded launch's replay, a graph capture or replay, a hash-grid build) and every transfer
 (``array.numpy()``, ``assign``, ``wp.copy``, a fill) is timed and counted, and each instrumented
 host function reports its wall time *minus* the kernels and transfers inside it.
 
@@ -45,6 +45,7 @@ HOST_FUNCTIONS = [
 # device work: (owner, attribute, kind)
 DEVICE_CALLS = [
     (wp, "launch", "launch"), (wp.Launch, "launch", "launch"), (wp, "capture_launch", "graph replay"),
+    (wp, "capture_begin", "graph capture"),
     (wp.HashGrid, "build", "launch"), (wp.array, "numpy", "read"), (wp.array, "assign", "upload"),
     (wp, "copy", "copy"), (wp.array, "zero_", "fill"), (wp.array, "fill_", "fill"),
 ]
@@ -106,6 +107,8 @@ class WindowProfiler:
             k = kind
             if name == "launch" and kwargs.get("record_cmd"):
                 k = "record"  # packs the arguments; the Launch's own launch() runs it
+            elif kind == "launch" and wp.get_device().is_capturing:
+                k = "launch (into a graph)"  # recorded by a capture, run by its replays
             elif kind == "upload" and args and len(args) > 1 and isinstance(args[1], wp.array):
                 k = "copy"
             prof._in_device = True

@@ -6,7 +6,9 @@ is what bounds a small scene's step rate on a GPU.
 The first step of each run is launched directly: it sizes every lazily allocated buffer and
 takes any first-step branch, so the captured step is one that every later step repeats. Graphs
 are captured again for every run (a frame, or a broad-phase window), so nothing a frame changes
-between runs (sound speed, dt, arrays after a scene edit) can go stale inside a graph.
+between runs (sound speed, dt, arrays after a scene edit) can go stale inside a graph; with a
+:class:`ReusableGraph` a run replays the last run's graph instead, but only when its direct first
+step launched exactly what that graph recorded.
 """
 
 from __future__ import annotations
