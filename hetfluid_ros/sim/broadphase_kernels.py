@@ -23,9 +23,15 @@ import contextlib
 import os
 import threading
 
-import numba
-import numpy as np
-from numba import njit, prange
+# The broad phase runs in short bursts, once a window. OpenMP's default is to spin between them,
+# taking the cores the simulation, cloud and other processes need (on the loaded 2-core machine,
+# find_pairs at 2,304 bodies took 312 ms a window spinning against 1.9 ms passive): sleep
+# instead. Read when numba first loads its OpenMP layer; a value the user set wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+from numba import njit, prange  # noqa: E402
 
 _SERIAL = dict(nogil=True, cache=True)
 # small scalar helpers, inlined into the per-body loops
