@@ -91,7 +91,12 @@ class _Valid(dict):
 def valid(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fuzz")
     path = tmp / "valid.mcap"
-    written = _write_recording(path)
+    sent = _write_recording(path)
+    # the bytes the recorder wrote, which recovery must give back: a second serialisation of the same
+    # message may differ in its CDR padding (rclpy leaves those bytes uninitialised), so it is no reference
+    written = _raw_messages(path)
+    assert [(topic, t) for topic, t, _ in written] == [(topic, t) for topic, t, _ in sent]
+    assert all(len(a) == len(b) for (_, _, a), (_, _, b) in zip(written, sent))
     data = path.read_bytes()
     with open(path, "rb") as stream:
         summary = make_reader(stream).get_summary()
