@@ -342,13 +342,17 @@ class World:
                     return done
         return fluid_steps * rigid_steps
 
+    @property
+    def _graphs_enabled(self) -> bool:
+        """Captured steps asked for (``graph_capture``) and not refused by this device yet."""
+        return self.model.config.graph_capture == "on" and self._graphs_work
+
     def _graphs_apply(self) -> bool:
         """Whole fluid steps are captured unless DFSPH solves (its Jacobi loops read their residual on
         the host). A window's steps share one body layout (the broad phase runs between windows),
         so with bodies this pays when a window spans several fluid steps (``broad_phase_interval``);
         a fluid step's contact substeps after its first are captured in any case."""
-        return (self.model.config.graph_capture == "on" and self._graphs_work
-                and not (self.state.count and isinstance(self.solver, DFSPHSolver)))
+        return self._graphs_enabled and not (self.state.count and isinstance(self.solver, DFSPHSolver))
 
     def _fluid_step(self, dt: float, rigid_steps: int) -> None:
         """One fluid pass of dt; the rigid and contact kernels sub-cycle ``rigid_steps`` times in it."""
@@ -370,8 +374,7 @@ class World:
             # outside its logged launches the substep hashes the active spheres (their count in the key)
             # and copies the active bodies' velocities while any separates
             key = (rigid.body_count, rigid.sphere_total, rigid.any_separating)
-            self._graphs_work &= run_steps(contact_substep, rigid_steps - 1, self.model.device,
-                                           self.model.config.graph_capture == "on" and self._graphs_work,
+            self._graphs_work &= run_steps(contact_substep, rigid_steps - 1, self.model.device, self._graphs_enabled,
                                            reuse=self._contact_graph, key=key)
         self.solver.integrate(self.state, dt)
 
