@@ -74,8 +74,8 @@ SUBSTEP_TRAVEL = 0.25  # no sphere of a touching body moves more than this per c
 STIFFNESS_HOLD = 4.0  # a raised contact k lasts at least this many face contact times pi sqrt(M_face / k)
 SPAWN_OVERLAP = 0.05  # static overlap at spawn [radii] beyond which a body is moved out
 SEPARATED_OVERLAP = 0.05  # a "separating" body is apart once its deepest body overlap is below this [radii]
-BODY_STATE = ("bx", "bq", "bv", "bw")
-F64_KEPT = 64  # float64 argument objects kept over windows (a window's dt takes few distinct values)  # the device buffers of the resident bodies' pose and velocities
+BODY_STATE = ("bx", "bq", "bv", "bw")  # the device buffers of the resident bodies' pose and velocities
+F64_KEPT = 64  # float64 argument objects kept over windows (a window's dt takes few distinct values)
 
 
 class _Buffers:
@@ -499,7 +499,7 @@ class RigidSolver:
         return contact_dt
 
     def _broad_phase_threads(self) -> int:
-        """``broad_phase_threads`` as a thread count (0: every core; rounded down, as the table says)."""
+        """``broad_phase_threads`` as a thread count (0: automatic; rounded down, as the table says)."""
         return int(self.config.broad_phase_threads)
 
     def point_speed_bound(self, frame_dt: float) -> np.ndarray:
