@@ -634,7 +634,8 @@ class RigidSolver:
 
     # -- per substep (GPU) ----------------------------------------------------------------------
     def _d(self, value: float):
-        """wp.float64(value), one object per value (kept over windows, up to F64_KEPT) (replayed launches compare by identity)."""
+        """wp.float64(value), one object per value, kept over windows up to F64_KEPT values (replayed
+        launches and kept graphs compare arguments by identity)."""
         out = self._f64.get(value)
         if out is None:
             out = self._f64[value] = wp.float64(value)
@@ -784,6 +785,7 @@ class RigidSolver:
             a, ids, n = self.arrays, self._resident, len(self._resident)
             depth_count = self.body_count if self.any_separating else 0
             with_bounds = next_fluid is not None and next_fluid.shape[0] > 0
+            # without bounds any int array fills the kernel's slot (it copies extra_count = 0 of it)
             bounds = self.occupancy.find_bounds(next_fluid, 2.0 * self.model.h) if with_bounds else self.bad_count
             out = self._packed_rows(n + 1)
             self.launches.launch("pack_body_state", pack_body_state, n + 1, [self.bx, self.bq, self.bv, self.bw,
